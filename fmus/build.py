@@ -1,0 +1,538 @@
+"""Build the ftcfmu FMUs with pythonfmu, vendoring the core under a unique name.
+
+Pipeline of :func:`build_fmu`
+-----------------------------
+1. **Stage** the slave script in a temp dir.  The core package (default:
+   the repo's ``components/``) and ``fmus/fmi_support.py`` are copied into a
+   package ``ftcfmu_core_<hash8>`` (hash of the vendored sources), and the
+   script's imports of the core / of ``fmus.fmi_support`` are rewritten to it.
+   The script itself is renamed ``<stem>_<hash8>.py`` (hash of all sources),
+   so that two FMUs built from different versions never share a module in
+   one interpreter.
+2. **pythonfmu build** in a child interpreter (keeps this process's
+   ``sys.modules``/``sys.path`` clean), with get/set + serialize FMU state.
+3. **Patch** ``modelDescription.xml`` in the zip (GUID kept): UnitDefinitions,
+   ``unit=`` on Reals, ModelStructure Outputs with ``dependencies`` and
+   InitialUnknowns, source hash in ``generationTool`` and in
+   ``resources/ftcfmu_build.json``.
+4. **Validate** with ``fmpy.validation.validate_fmu``; any problem fails.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+from typing import Iterable, Sequence
+
+__all__ = [
+    "FMU_SCRIPTS",
+    "FmuBuildError",
+    "UNITS",
+    "build_all",
+    "build_fmu",
+    "is_stale",
+    "read_build_info",
+    "rewrite_imports",
+    "source_hash",
+]
+
+REPO = Path(__file__).resolve().parents[1]
+FMUS_DIR = REPO / "fmus"
+CORE_DIR = REPO / "components"
+SUPPORT_FILE = FMUS_DIR / "fmi_support.py"
+#: Slave scripts built by :func:`build_all` (relative to ``fmus/``).
+FMU_SCRIPTS: tuple[str, ...] = (
+    "ftcfmu_vtol_plant.py",
+    "ftcfmu_uio_bank.py",
+    "ftcfmu_pim_controller.py",
+)
+#: Name of the build-info file inside the FMU (under ``resources/``).
+BUILD_INFO = "ftcfmu_build.json"
+VENDOR_PREFIX = "ftcfmu_core_"
+
+#: Known units: name -> SI base-unit exponents (FMI 2.0 ``BaseUnit``).
+UNITS: dict[str, dict[str, int]] = {
+    "1": {},
+    "m": {"m": 1},
+    "s": {"s": 1},
+    "rad": {"rad": 1},
+    "kg": {"kg": 1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/s2": {"rad": 1, "s": -2},
+    "1/s": {"s": -1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "kg.m2": {"kg": 1, "m": 2},
+}
+
+
+class FmuBuildError(RuntimeError):
+    """A build step failed; the message names the file / variable / condition."""
+
+
+# --------------------------------------------------------------------------- #
+# hashing
+# --------------------------------------------------------------------------- #
+def _core_files(core_dir: Path) -> list[Path]:
+    """Python sources of the core package (recursive, sorted, no caches)."""
+    if not core_dir.is_dir():
+        raise FmuBuildError(f"core package directory {core_dir} does not exist")
+    return sorted(p for p in core_dir.rglob("*.py") if "__pycache__" not in p.parts)
+
+
+def _hash_files(items: Iterable[tuple[str, Path]]) -> str:
+    h = hashlib.sha256()
+    for label, path in items:
+        h.update(label.encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def _core_hash(core_dir: Path) -> str:
+    items = [(f"core/{p.relative_to(core_dir).as_posix()}", p) for p in _core_files(core_dir)]
+    return _hash_files(items + [("fmi_support.py", SUPPORT_FILE)])
+
+
+def source_hash(script: Path, core_package: Path = CORE_DIR) -> str:
+    """SHA-256 over everything that determines the FMU built from ``script``.
+
+    Covers the vendored sources, the slave script and this build module.
+    """
+    script = Path(script)
+    items = [(f"core/{p.relative_to(core_package).as_posix()}", p)
+             for p in _core_files(Path(core_package))]
+    items += [("fmi_support.py", SUPPORT_FILE), ("build.py", Path(__file__).resolve()),
+              (f"script/{script.name}", script)]
+    return _hash_files(items)
+
+
+# --------------------------------------------------------------------------- #
+# import rewriting
+# --------------------------------------------------------------------------- #
+def _map_module(name: str, core_name: str, pkg: str) -> str | None:
+    if name == core_name or name.startswith(core_name + "."):
+        return pkg + name[len(core_name):]
+    if name == "fmus.fmi_support" or name.startswith("fmus.fmi_support."):
+        return pkg + name[len("fmus"):]
+    return None
+
+
+def rewrite_imports(source: str, *, core_name: str, vendored: str, filename: str = "<script>",
+                    forbidden: Sequence[str] = ("fmus", "orchestration", "tests")) -> str:
+    """Rewrite absolute imports of the core and of ``fmus.fmi_support``.
+
+    Handled forms (``C`` = ``core_name``, ``V`` = ``vendored``)::
+
+        from C.x import a          -> from V.x import a
+        from C import x            -> from V import x
+        import C.x as y            -> import V.x as y
+        import C                   -> import V as C
+        import C.x                 -> import V.x; import V as C
+        from fmus.fmi_support import a   -> from V.fmi_support import a
+        from fmus import fmi_support     -> from V import fmi_support
+        import fmus.fmi_support as fs    -> import V.fmi_support as fs
+
+    Parameters
+    ----------
+    source : str
+        Python source.
+    core_name : str
+        Dotted import name of the core package as used in the source.
+    vendored : str
+        Name of the vendored package inside the FMU.
+    filename : str
+        For error messages.
+    forbidden : sequence of str
+        Top-level packages of the repo that must not be imported after the
+        rewrite (they are not inside the FMU).
+
+    Returns
+    -------
+    str
+        Rewritten source.
+
+    Raises
+    ------
+    FmuBuildError
+        On an import form that cannot be rewritten, or a leftover import of
+        a repo package, naming ``filename:line``.
+    """
+    tree = ast.parse(source, filename=filename)
+    lines = source.splitlines(keepends=True)
+    offsets = [0]
+    for ln in lines:
+        offsets.append(offsets[-1] + len(ln))
+    edits: list[tuple[int, int, str]] = []
+
+    def where(node: ast.AST) -> str:
+        return f"{filename}:{node.lineno}"
+
+    for node in ast.walk(tree):
+        new: list[str] | None = None
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            mapped = _map_module(node.module, core_name, vendored)
+            if mapped is not None:
+                new = [ast.unparse(ast.ImportFrom(module=mapped, names=node.names, level=0))]
+            elif node.module == "fmus" and any(a.name == "fmi_support" for a in node.names):
+                if any(a.name != "fmi_support" for a in node.names):
+                    raise FmuBuildError(f"{where(node)}: 'from fmus import ...' may only import "
+                                        "fmi_support (other fmus modules are not vendored)")
+                new = [ast.unparse(ast.ImportFrom(module=vendored, names=node.names, level=0))]
+        elif isinstance(node, ast.Import):
+            parts, changed = [], False
+            for a in node.names:
+                mapped = _map_module(a.name, core_name, vendored)
+                if mapped is None:
+                    parts.append(ast.unparse(ast.Import(names=[a])))
+                    continue
+                changed = True
+                if a.asname:
+                    parts.append(f"import {mapped} as {a.asname}")
+                elif a.name == core_name:
+                    if "." in core_name:
+                        raise FmuBuildError(f"{where(node)}: use 'import {a.name} as NAME'")
+                    parts.append(f"import {mapped} as {core_name}")
+                elif "." not in core_name and not a.name.startswith("fmus."):
+                    parts.append(f"import {mapped}; import {vendored} as {core_name}")
+                else:
+                    raise FmuBuildError(f"{where(node)}: 'import {a.name}' cannot be vendored; "
+                                        f"use 'from {a.name} import ...' or 'import {a.name} as NAME'")
+            if changed:
+                new = ["; ".join(parts)]
+        if new is not None:
+            start = offsets[node.lineno - 1] + node.col_offset
+            end = offsets[node.end_lineno - 1] + node.end_col_offset
+            edits.append((start, end, new[0]))
+
+    for start, end, text in sorted(edits, reverse=True):
+        source = source[:start] + text + source[end:]
+
+    # leftover imports of packages that are not inside the FMU
+    top_core = core_name.split(".")[0]
+    bad = set(forbidden) | {top_core}
+    for node in ast.walk(ast.parse(source, filename=filename)):
+        names: list[str] = []
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [node.module]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        for n in names:
+            if n.split(".")[0] in bad:
+                raise FmuBuildError(f"{filename}:{node.lineno}: import of {n!r} is not vendored "
+                                    "into the FMU (only the core package and fmus.fmi_support are)")
+    return source
+
+
+# --------------------------------------------------------------------------- #
+# staging and pythonfmu build (child process)
+# --------------------------------------------------------------------------- #
+def _stage(script: Path, stage: Path, core_package: Path, core_name: str) -> tuple[Path, Path, str]:
+    """Write the rewritten script and vendored package into ``stage``."""
+    core_hash8 = _core_hash(core_package)[:8]
+    full_hash = source_hash(script, core_package)
+    vendored = f"{VENDOR_PREFIX}{core_hash8}"
+    pkg_dir = stage / vendored
+    pkg_dir.mkdir(parents=True)
+    for src in _core_files(core_package):
+        rel = src.relative_to(core_package)
+        if rel.as_posix() == "fmi_support.py":
+            raise FmuBuildError(f"{src}: core package must not contain a module named fmi_support")
+        dst = pkg_dir / rel
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        dst.write_text(rewrite_imports(src.read_text(), core_name=core_name, vendored=vendored,
+                                       filename=str(src), forbidden=("fmus", "orchestration")))
+    for d in [pkg_dir, *[p for p in pkg_dir.rglob("*") if p.is_dir()]]:
+        (d / "__init__.py").touch(exist_ok=True)
+    (pkg_dir / "fmi_support.py").write_text(SUPPORT_FILE.read_text())
+    staged = stage / f"{script.stem}_{full_hash[:8]}.py"
+    staged.write_text(rewrite_imports(script.read_text(), core_name=core_name,
+                                      vendored=vendored, filename=str(script)))
+    return staged, pkg_dir, full_hash
+
+
+_CHILD = r"""
+import json, sys
+from pathlib import Path
+spec = json.loads(sys.argv[1])
+stage = spec["stage"]
+sys.path.insert(0, stage)
+from pythonfmu.builder import FmuBuilder, get_model_class
+fmu = FmuBuilder.build_FMU(spec["script"], dest=spec["dest"], project_files=[spec["pkg"]],
+                           **spec["options"])
+cls = get_model_class(Path(spec["script"]))
+inst = cls(instance_name="ftcfmu_registry", resources=stage)
+reg = inst.__dict__.get("_ftcfmu_registry") or {"units": {}, "depends_on": {}}
+Path(spec["out"]).write_text(json.dumps({"fmu": str(fmu), "class": cls.__name__, "registry": reg}))
+"""
+
+
+def _run_pythonfmu(staged: Path, pkg_dir: Path, dest: Path, out_json: Path) -> dict:
+    spec = dict(stage=str(staged.parent), script=str(staged), pkg=str(pkg_dir), dest=str(dest),
+                out=str(out_json),
+                options=dict(canGetAndSetFMUstate=True, canSerializeFMUstate=True))
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    # the repo must not be importable from the child: the staged script has to
+    # work with the vendored package only
+    env.pop("PYTHONPATH", None)
+    proc = subprocess.run([sys.executable, "-c", _CHILD, json.dumps(spec)], cwd=staged.parent,
+                          env=env, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise FmuBuildError(f"pythonfmu build of {staged.name} failed:\n{proc.stderr.strip()}")
+    return json.loads(out_json.read_text())
+
+
+# --------------------------------------------------------------------------- #
+# modelDescription patch
+# --------------------------------------------------------------------------- #
+_MD_ORDER = ("CoSimulation", "ModelExchange", "UnitDefinitions", "TypeDefinitions",
+             "LogCategories", "DefaultExperiment", "VendorAnnotations", "ModelVariables",
+             "ModelStructure")
+
+
+def _insert_ordered(root: ET.Element, elem: ET.Element) -> None:
+    rank = _MD_ORDER.index(elem.tag)
+    for i, child in enumerate(list(root)):
+        if child.tag in _MD_ORDER and _MD_ORDER.index(child.tag) > rank:
+            root.insert(i, elem)
+            return
+    root.append(elem)
+
+
+def _patch_xml(xml: bytes, registry: dict, *, info: dict, model_name: str | None,
+               where: str) -> tuple[bytes, str, str]:
+    root = ET.fromstring(xml)
+    old_id = root.find("CoSimulation").get("modelIdentifier")
+    new_id = model_name or old_id
+    if model_name:
+        root.set("modelName", model_name)
+        root.find("CoSimulation").set("modelIdentifier", model_name)
+    root.set("generationTool", f"{root.get('generationTool')} + ftcfmu.build "
+                               f"(sources sha256={info['source_hash']})")
+
+    svs = root.find("ModelVariables").findall("ScalarVariable")
+    index = {sv.get("name"): i + 1 for i, sv in enumerate(svs)}
+    by_name = {sv.get("name"): sv for sv in svs}
+
+    # units
+    units: dict[str, str] = registry.get("units", {})
+    for name, unit in units.items():
+        if unit not in UNITS:
+            raise FmuBuildError(f"{where}: variable {name!r} has unknown unit {unit!r}; "
+                                f"known units: {sorted(UNITS)} (add it to fmus.build.UNITS)")
+        real = by_name[name].find("Real")
+        if real is None:
+            raise FmuBuildError(f"{where}: variable {name!r} has a unit but is not Real")
+        real.set("unit", unit)
+    for old in root.findall("UnitDefinitions"):
+        root.remove(old)
+    if units:
+        ud = ET.Element("UnitDefinitions")
+        for unit in sorted(set(units.values())):
+            u = ET.SubElement(ud, "Unit", name=unit)
+            ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNITS[unit].items()})
+        _insert_ordered(root, ud)
+
+    # model structure
+    deps: dict[str, list[str] | None] = registry.get("depends_on", {})
+    for old in root.findall("ModelStructure"):
+        root.remove(old)
+    ms = ET.SubElement(root, "ModelStructure")
+    outputs = [sv for sv in svs if sv.get("causality") == "output"]
+    if outputs:
+        out_el = ET.SubElement(ms, "Outputs")
+        for sv in outputs:
+            name = sv.get("name")
+            attrib = {"index": str(index[name])}
+            d = deps.get(name)
+            if d is not None:
+                idx = []
+                for dn in d:
+                    if dn not in by_name:
+                        raise FmuBuildError(f"{where}: output {name!r} depends_on unknown "
+                                            f"variable {dn!r}")
+                    if by_name[dn].get("causality") != "input":
+                        raise FmuBuildError(f"{where}: output {name!r} depends_on {dn!r}, "
+                                            "which is not an input")
+                    idx.append(index[dn])
+                attrib["dependencies"] = " ".join(map(str, sorted(idx)))
+            ET.SubElement(out_el, "Unknown", attrib)
+    initial_unknowns = []
+    for sv in svs:
+        caus, var, ini = sv.get("causality"), sv.get("variability"), sv.get("initial")
+        if caus == "output" and (ini in ("approx", "calculated")
+                                 or (ini is None and var != "constant")):
+            initial_unknowns.append(sv)
+        elif caus == "calculatedParameter":
+            initial_unknowns.append(sv)
+    if initial_unknowns:
+        iu = ET.SubElement(ms, "InitialUnknowns")
+        for sv in initial_unknowns:  # no dependencies attribute: depends on all knowns
+            ET.SubElement(iu, "Unknown", index=str(index[sv.get("name")]))
+
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True), old_id, new_id
+
+
+def _patch_fmu(fmu: Path, registry: dict, *, info: dict, model_name: str | None,
+               dest: Path) -> None:
+    """Rewrite ``fmu`` into ``dest`` with the patched modelDescription."""
+    with zipfile.ZipFile(fmu) as zin:
+        entries = [(i, zin.read(i.filename)) for i in zin.infolist()]
+    md = next(data for i, data in entries if i.filename == "modelDescription.xml")
+    new_md, old_id, new_id = _patch_xml(md, registry, info=info, model_name=model_name,
+                                        where=info["script"])
+    tmp = dest.with_suffix(".fmu.tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+        for i, data in entries:
+            name = i.filename
+            if name == "modelDescription.xml":
+                data = new_md
+            elif name.startswith("binaries/") and Path(name).stem == old_id:
+                name = str(Path(name).with_name(new_id + Path(name).suffix))
+            zout.writestr(name, data)
+        zout.writestr(f"resources/{BUILD_INFO}", json.dumps(info, indent=2))
+    os.replace(tmp, dest)
+
+
+# --------------------------------------------------------------------------- #
+# public API
+# --------------------------------------------------------------------------- #
+def build_fmu(script: Path, out_dir: Path, *, model_name: str | None = None,
+              core_package: Path = CORE_DIR, core_import_name: str | None = None,
+              validate: bool = True) -> Path:
+    """Build one FMU from a pythonfmu slave script.
+
+    Parameters
+    ----------
+    script : Path
+        Slave script (one ``FtcSlave``/``Fmi2Slave`` subclass).  Its file name
+        must be unique across FMUs (e.g. ``ftcfmu_vtol_plant.py``).
+    out_dir : Path
+        Directory receiving ``<model_name>.fmu`` (created if needed).
+    model_name : str, optional
+        modelName/modelIdentifier; default: the slave class name.
+    core_package : Path
+        Package directory vendored into the FMU (default: repo ``components/``).
+    core_import_name : str, optional
+        Dotted name under which the script imports ``core_package``
+        (default: the directory name).
+    validate : bool
+        Run ``fmpy.validation.validate_fmu`` and raise on any problem.
+
+    Returns
+    -------
+    Path
+        The built ``.fmu``.
+
+    Raises
+    ------
+    FmuBuildError
+        Naming the script and the failing step / variable / problems.
+    """
+    script = Path(script).resolve()
+    out_dir = Path(out_dir)
+    core_package = Path(core_package).resolve()
+    core_name = core_import_name or core_package.name
+    if not script.is_file():
+        raise FmuBuildError(f"slave script {script} does not exist")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="ftcfmu_build_") as tmp:
+        tmp = Path(tmp)
+        staged, pkg_dir, full_hash = _stage(script, tmp / "stage", core_package, core_name)
+        res = _run_pythonfmu(staged, pkg_dir, tmp / "out", tmp / "result.json")
+        name = model_name or res["class"]
+        try:
+            rel = script.relative_to(REPO).as_posix()
+        except ValueError:
+            rel = str(script)
+        info = {"source_hash": full_hash, "script": rel, "script_name": script.name,
+                "module": staged.stem, "vendored_package": pkg_dir.name, "model_name": name,
+                "class": res["class"]}
+        dest = out_dir / f"{name}.fmu"
+        _patch_fmu(Path(res["fmu"]), res["registry"], info=info, model_name=model_name,
+                   dest=dest)
+    if validate:
+        from fmpy.validation import validate_fmu
+        problems = validate_fmu(str(dest))
+        if problems:
+            raise FmuBuildError(f"{dest.name} (from {script.name}) fails fmpy validation:\n  - "
+                                + "\n  - ".join(problems))
+    return dest
+
+
+def read_build_info(fmu: Path) -> dict | None:
+    """Return ``resources/ftcfmu_build.json`` of ``fmu`` (None if absent/unreadable)."""
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            return json.loads(z.read(f"resources/{BUILD_INFO}"))
+    except (OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError):
+        return None
+
+
+def _scripts(scripts: Iterable[str] | None) -> list[Path]:
+    paths = [FMUS_DIR / s for s in (scripts or FMU_SCRIPTS)]
+    missing = [str(p) for p in paths if not p.is_file()]
+    if missing:
+        raise FmuBuildError("missing FMU slave script(s): " + ", ".join(missing))
+    return paths
+
+
+def build_all(out_dir: Path = FMUS_DIR, *, scripts: Iterable[str] | None = None) -> list[Path]:
+    """Build the three ftcfmu FMUs (:data:`FMU_SCRIPTS`) into ``out_dir``.
+
+    Raises
+    ------
+    FmuBuildError
+        If a slave script is missing or a build fails.
+    """
+    built = []
+    for s in _scripts(scripts):
+        t0 = time.perf_counter()
+        built.append(build_fmu(s, out_dir))
+        print(f"built {built[-1]} from {s.name} in {time.perf_counter() - t0:.1f} s")
+    return built
+
+
+def _find_built(out_dir: Path, script_name: str) -> Path | None:
+    for fmu in sorted(Path(out_dir).glob("*.fmu")):
+        info = read_build_info(fmu)
+        if info and info.get("script_name") == script_name:
+            return fmu
+    return None
+
+
+def is_stale(out_dir: Path = FMUS_DIR, *, scripts: Iterable[str] | None = None,
+             core_package: Path = CORE_DIR) -> bool:
+    """Whether the FMUs in ``out_dir`` must be rebuilt.
+
+    True if an FMU for one of the scripts is missing, is older than any
+    ``*.py`` in ``components/`` or ``fmus/``, or its embedded source hash
+    differs from the current sources.  Missing slave scripts raise
+    :class:`FmuBuildError`.
+    """
+    paths = _scripts(scripts)
+    newest = max(p.stat().st_mtime for p in [*_core_files(Path(core_package)),
+                                             *FMUS_DIR.glob("*.py"), *paths])
+    for s in paths:
+        fmu = _find_built(out_dir, s.name)
+        if fmu is None or fmu.stat().st_mtime < newest:
+            return True
+        if read_build_info(fmu)["source_hash"] != source_hash(s, core_package):
+            return True
+    return False
+
+
+if __name__ == "__main__":  # pragma: no cover
+    for p in build_all(Path(sys.argv[1]) if len(sys.argv) > 1 else FMUS_DIR):
+        print(p)
