@@ -1,0 +1,281 @@
+"""Static checks of a :class:`~orchestration.system.System` against its FMUs.
+
+:func:`check_system` reads every model description once and returns a
+:class:`CheckedSystem` the master runs from.  Errors raise
+:class:`~orchestration.system.SystemFileError` (file, component, variable);
+unit mismatches and unconnected inputs are reported as one
+:class:`~orchestration.system.SystemFileWarning` each kind.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from fmpy import read_model_description
+from fmpy.model_description import ModelDescription, ModelVariable
+
+from .system import System, SystemFileError, SystemFileWarning, flatten_value, split_ref
+
+__all__ = ["CheckedComponent", "CheckedSystem", "check_system", "gauss_seidel_order"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CheckedComponent:
+    """A component with its model description and resolved start values."""
+
+    name: str
+    fmu: Path
+    md: ModelDescription
+    variables: dict[str, ModelVariable]
+    #: (variable, python value) in file order, ready for fmi2Set<Type>
+    starts: tuple[tuple[ModelVariable, Any], ...]
+
+    def var(self, name: str, where: str) -> ModelVariable:
+        try:
+            return self.variables[name]
+        except KeyError:
+            raise SystemFileError("unknown variable", where, self.name, name) from None
+
+    @property
+    def feedthrough_inputs(self) -> frozenset[str] | None:
+        """Inputs some output depends on directly; None means all (undeclared)."""
+        deps: set[str] = set()
+        for u in self.md.outputs:
+            if u.dependencies is None:
+                return None
+            deps.update(v.name for v in u.dependencies if v.causality == "input")
+        return frozenset(deps)
+
+
+@dataclass(frozen=True)
+class CheckedSystem:
+    """A system whose names, types and causalities have been checked."""
+
+    system: System
+    components: tuple[CheckedComponent, ...]
+    #: Gauss-Seidel order (indices into ``components``)
+    order: tuple[int, ...]
+    #: "comp.var" of every recorded variable
+    record: tuple[str, ...]
+    unconnected_inputs: tuple[str, ...]
+
+    def index(self, name: str) -> int:
+        return next(i for i, c in enumerate(self.components) if c.name == name)
+
+
+def _unit(md: ModelDescription, v: ModelVariable) -> str | None:
+    if v.unit:
+        return v.unit
+    if v.declaredType is not None and getattr(v.declaredType, "unit", None):
+        return v.declaredType.unit
+    return None
+
+
+def _settable(v: ModelVariable) -> bool:
+    if v.variability == "constant" or v.causality == "independent":
+        return False
+    if v.causality in ("parameter", "input"):
+        return True
+    return v.initial in ("exact", "approx") and v.start is not None
+
+
+def _coerce(v: ModelVariable, value: Any, where: str, comp: str, name: str) -> Any:
+    t = v.type
+    ok = {
+        "Real": isinstance(value, (int, float)) and not isinstance(value, bool),
+        "Integer": isinstance(value, int) and not isinstance(value, bool),
+        "Enumeration": isinstance(value, int) and not isinstance(value, bool),
+        "Boolean": isinstance(value, bool) or value in (0, 1),
+        "String": isinstance(value, str),
+    }.get(t, False)
+    if not ok:
+        raise SystemFileError(f"value {value!r} does not fit its type {t}", where, comp, name)
+    return float(value) if t == "Real" else bool(value) if t == "Boolean" else value
+
+
+def _read_md(comp_name: str, fmu: Path, where: str) -> ModelDescription:
+    if not fmu.is_file():
+        raise SystemFileError(f"FMU file not found: {fmu}", where, comp_name)
+    try:
+        md = read_model_description(str(fmu), validate=False)
+    except (zipfile.BadZipFile, KeyError, OSError, Exception) as e:  # fmpy raises bare Exception
+        raise SystemFileError(f"cannot read FMU {fmu}: {e}", where, comp_name) from None
+    if md.fmiVersion != "2.0" or md.coSimulation is None:
+        raise SystemFileError(f"{fmu} is not an FMI 2.0 co-simulation FMU", where, comp_name)
+    return md
+
+
+def _resolve_starts(comp, md, variables, where) -> tuple:
+    starts = []
+    for name, value in comp.parameters.items():
+        if name in variables or (flat := flatten_value(name, value)) is None:
+            items = {name: value}
+        else:
+            # list value: "K" -> K[1,1] ...; fall back to K_11 style names
+            items = flat
+            first = next(iter(flat), None)
+            if first is not None and first not in variables:
+                alt = {name + "_" + k[len(name) + 1:-1].replace(",", ""): v for k, v in flat.items()}
+                if next(iter(alt)) in variables:
+                    items = alt
+        for n, val in items.items():
+            v = variables.get(n)
+            if v is None:
+                raise SystemFileError("unknown parameter (no such variable in the FMU)", where, comp.name, n)
+            if not _settable(v):
+                raise SystemFileError(
+                    f"is not a parameter or start value (causality={v.causality}, "
+                    f"variability={v.variability}, initial={v.initial})", where, comp.name, n)
+            starts.append((v, _coerce(v, val, where, comp.name, n)))
+    return tuple(starts)
+
+
+def gauss_seidel_order(system: System, comps: tuple[CheckedComponent, ...]) -> tuple[int, ...]:
+    """Stepping order for Gauss-Seidel.
+
+    Kahn's topological sort of the component graph (edge ``a -> b`` for each
+    connection from ``a`` to ``b``), ties broken by declaration order.  When
+    every remaining component waits for another (an algebraic or delayed
+    loop), the loop is cut at the first declared component whose remaining
+    incoming connections all end at inputs without direct feedthrough
+    (``ModelStructure/Outputs`` dependencies); it steps first, using the
+    other components' outputs from the previous communication point.  If no
+    such component exists the first declared one is taken and a
+    :class:`SystemFileWarning` is issued.  ``experiment.order`` overrides all this.
+    """
+    names = [c.name for c in comps]
+    if system.experiment.order is not None:
+        order = list(system.experiment.order)
+        if sorted(order) != sorted(names):
+            raise SystemFileError(f"experiment.order {order} must list every component exactly once "
+                                  f"({names})", system.where)
+        return tuple(names.index(n) for n in order)
+    idx = {n: i for i, n in enumerate(names)}
+    incoming: dict[int, list[tuple[int, str]]] = {i: [] for i in range(len(comps))}
+    for c in system.connections:
+        if c.src != c.dst:
+            incoming[idx[c.dst]].append((idx[c.src], c.dst_var))
+    done: list[int] = []
+    while len(done) < len(comps):
+        left = [i for i in range(len(comps)) if i not in done]
+        ready = [i for i in left if all(s in done for s, _ in incoming[i])]
+        if ready:
+            done.append(ready[0])
+            continue
+        cut = None
+        for i in left:
+            ft = comps[i].feedthrough_inputs
+            if ft is not None and all(s in done or var not in ft for s, var in incoming[i]):
+                cut = i
+                break
+        if cut is None:
+            cut = left[0]
+            loop = ", ".join(names[i] for i in left)
+            msg = (f"{system.where}: Gauss-Seidel: loop through {loop} with direct feedthrough "
+                   f"(or undeclared output dependencies); cut before '{names[cut]}', which uses "
+                   f"the previous outputs of the loop. Set experiment.order to choose.")
+            warnings.warn(msg, SystemFileWarning, stacklevel=3)
+            log.debug(msg)
+        done.append(cut)
+    return tuple(done)
+
+
+def check_system(system: System) -> CheckedSystem:
+    """Check a system against its FMUs.
+
+    Raises
+    ------
+    SystemFileError
+        Unknown FMU file or variable, duplicate component, connection not from
+        an output to an input, type mismatch, input connected twice, unknown
+        parameter or non-parameter set, bad experiment, unknown record entry.
+
+    Warns
+    -----
+    SystemFileWarning
+        Unit mismatch on a connection; unconnected inputs (one warning listing all).
+    """
+    where = system.where
+    exp = system.experiment
+    if exp.step <= 0 or exp.stop <= exp.start:
+        raise SystemFileError(f"experiment needs step > 0 and stop > start "
+                              f"(start={exp.start}, stop={exp.stop}, step={exp.step})", where)
+    if abs(exp.n_steps * exp.step - (exp.stop - exp.start)) > 1e-9 * max(1.0, abs(exp.stop)):
+        raise SystemFileError(f"(stop - start) / step = {(exp.stop - exp.start) / exp.step} "
+                              f"is not an integer", where)
+    seen = set()
+    comps = []
+    for comp in system.components:
+        if comp.name in seen:
+            raise SystemFileError("duplicate component name", where, comp.name)
+        seen.add(comp.name)
+        md = _read_md(comp.name, Path(comp.fmu), where)
+        variables = {v.name: v for v in md.modelVariables}
+        comps.append(CheckedComponent(comp.name, Path(comp.fmu), md, variables,
+                                      _resolve_starts(comp, md, variables, where)))
+    by_name = {c.name: c for c in comps}
+
+    def comp_of(name: str) -> CheckedComponent:
+        if name not in by_name:
+            raise SystemFileError("unknown component", where, name)
+        return by_name[name]
+
+    driven: dict[tuple[str, str], str] = {}
+    unit_msgs = []
+    for conn in system.connections:
+        s, d = comp_of(conn.src), comp_of(conn.dst)
+        sv, dv = s.var(conn.src_var, where), d.var(conn.dst_var, where)
+        if sv.causality != "output":
+            raise SystemFileError(f"connection '{conn}' must start at an output, "
+                                  f"but its causality is {sv.causality}", where, s.name, sv.name)
+        if dv.causality != "input":
+            raise SystemFileError(f"connection '{conn}' must end at an input, "
+                                  f"but its causality is {dv.causality}", where, d.name, dv.name)
+        if sv.type != dv.type:
+            raise SystemFileError(f"type mismatch in '{conn}': {sv.type} output to {dv.type} input",
+                                  where, d.name, dv.name)
+        if sv.type != "Real":
+            raise SystemFileError(f"connection '{conn}': only Real connections are supported "
+                                  f"(got {sv.type})", where, d.name, dv.name)
+        key = (d.name, dv.name)
+        if key in driven:
+            raise SystemFileError(f"input connected twice: from {driven[key]} and from "
+                                  f"{conn.src}.{conn.src_var}", where, d.name, dv.name)
+        driven[key] = f"{conn.src}.{conn.src_var}"
+        us, ud = _unit(s.md, sv), _unit(d.md, dv)
+        if us and ud and us != ud:
+            unit_msgs.append(f"'{conn}': unit {us!r} -> {ud!r}")
+    if unit_msgs:
+        msg = f"{where}: unit mismatch: " + "; ".join(unit_msgs)
+        warnings.warn(msg, SystemFileWarning, stacklevel=2)
+        log.debug(msg)
+    unconnected = tuple(f"{c.name}.{v.name}" for c in comps for v in c.md.modelVariables
+                        if v.causality == "input" and (c.name, v.name) not in driven)
+    if unconnected:
+        msg = (f"{where}: {len(unconnected)} unconnected input(s) keep their start values: "
+               + ", ".join(unconnected))
+        warnings.warn(msg, SystemFileWarning, stacklevel=2)
+        log.debug(msg)
+
+    if system.record is None:
+        record = tuple(f"{c.name}.{v.name}" for c in comps for v in c.md.modelVariables
+                       if v.causality == "output" and v.type == "Real")
+    else:
+        record = tuple(system.record)
+        for ref in record:
+            cname, vname = split_ref(ref, where)
+            v = comp_of(cname).var(vname, where)
+            if v.type != "Real":
+                raise SystemFileError(f"record: only Real variables can be recorded (is {v.type})",
+                                      where, cname, vname)
+        if len(set(record)) != len(record):
+            raise SystemFileError("record lists a variable twice", where)
+    comps_t = tuple(comps)
+    return CheckedSystem(system, comps_t, gauss_seidel_order(system, comps_t), record, unconnected)
