@@ -1,0 +1,260 @@
+"""Tests of the FMU build infrastructure (fmus/build.py, fmus/fmi_support.py) on a toy slave."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description, simulate_fmu
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
+
+from fmus.build import (FmuBuildError, build_all, build_fmu, is_stale, read_build_info,
+                        rewrite_imports)
+
+TOY_DIR = Path(__file__).parent / "toy"
+TOY_SCRIPT = TOY_DIR / "ftctoy_gain.py"
+TOY_CORE = TOY_DIR / "ftctoy_core"
+FMUTOOL = Path(sys.executable).parent / "fmutool"
+
+sys.path.insert(0, str(TOY_DIR))  # the toy slave is importable directly, like fmus/ scripts
+from ftctoy_gain import FtcToyGain  # noqa: E402
+
+DT = 0.1
+N = 20
+
+
+def _build_toy(out_dir: Path, toy_dir: Path = TOY_DIR) -> Path:
+    return build_fmu(toy_dir / "ftctoy_gain.py", out_dir, core_package=toy_dir / "ftctoy_core")
+
+
+@pytest.fixture(scope="module")
+def toy_fmu(tmp_path_factory) -> Path:
+    return _build_toy(tmp_path_factory.mktemp("toy"))
+
+
+def _u(k: int) -> np.ndarray:
+    return np.array([np.sin(0.3 * k) + 0.1, 0.5 * np.cos(0.7 * k)])
+
+
+def _reference(params: dict[str, float], n: int = N) -> tuple[np.ndarray, np.ndarray]:
+    """Run the slave class directly in Python: (y after each step, n_steps)."""
+    s = FtcToyGain(instance_name="ref")
+    for name, value in params.items():
+        s.set_real([next(v.value_reference for v in s.vars.values() if v.name == name)], [value])
+    s.exit_initialization_mode()
+    ys, ks = [], []
+    for k in range(n):
+        s.u[:] = _u(k)
+        s.do_step(k * DT, DT)
+        ys.append(s.y.copy())
+        ks.append(s.n_steps)
+    return np.array(ys), np.array(ks)
+
+
+def _vrs(fmu: Path) -> dict[str, int]:
+    return {v.name: v.valueReference for v in read_model_description(str(fmu)).modelVariables}
+
+
+def _slave(fmu: Path, instance_name: str = "toy", start: dict[str, float] | None = None) -> FMU2Slave:
+    md = read_model_description(str(fmu))
+    s = FMU2Slave(guid=md.guid, unzipDirectory=_extract(fmu),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
+    s.instantiate(loggingOn=True)
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    vr = _vrs(fmu)
+    for name, value in (start or {}).items():
+        s.setReal([vr[name]], [value])
+    s.exitInitializationMode()
+    return s
+
+
+def _extract(fmu: Path) -> str:
+    from fmpy import extract
+    return extract(str(fmu))
+
+
+def _run(s: FMU2Slave, vr: dict[str, int], k0: int, k1: int) -> np.ndarray:
+    out = []
+    for k in range(k0, k1):
+        s.setReal([vr["u[1]"], vr["u[2]"]], list(_u(k)))
+        s.doStep(currentCommunicationPoint=k * DT, communicationStepSize=DT)
+        out.append(s.getReal([vr["y[1]"], vr["y[2]"]]) + [float(s.getInteger([vr["n_steps"]])[0])])
+    return np.array(out)
+
+
+# --------------------------------------------------------------------------- #
+def test_rewrite_imports_forms():
+    src = ("from components.uio import Bank\nfrom components import plant\n"
+           "import components.util as cu\nimport components\n"
+           "from fmus.fmi_support import real\nfrom fmus import fmi_support\n"
+           "import fmus.fmi_support as fs\nimport numpy as np\n")
+    out = rewrite_imports(src, core_name="components", vendored="ftcfmu_core_x")
+    assert out.splitlines() == [
+        "from ftcfmu_core_x.uio import Bank", "from ftcfmu_core_x import plant",
+        "import ftcfmu_core_x.util as cu", "import ftcfmu_core_x as components",
+        "from ftcfmu_core_x.fmi_support import real", "from ftcfmu_core_x import fmi_support",
+        "import ftcfmu_core_x.fmi_support as fs", "import numpy as np"]
+    with pytest.raises(FmuBuildError, match=r"s\.py:2: import of 'orchestration"):
+        rewrite_imports("import numpy\nfrom orchestration import cli\n", core_name="components",
+                        vendored="v", filename="s.py")
+    with pytest.raises(FmuBuildError, match="s.py:1"):
+        rewrite_imports("import fmus.fmi_support\n", core_name="components", vendored="v",
+                        filename="s.py")
+
+
+def test_fmu_validates_and_model_description(toy_fmu):
+    assert validate_fmu(str(toy_fmu)) == []
+    md = read_model_description(str(toy_fmu))
+    v = {x.name: x for x in md.modelVariables}
+    assert v["y[1]"].unit == "m/s" and v["K[2,1]"].unit == "1" and v["a"].unit == "1"
+    assert {u.name for u in md.unitDefinitions} == {"1", "m/s"}
+    mps = next(u for u in md.unitDefinitions if u.name == "m/s").baseUnit
+    assert (mps.m, mps.s) == (1, -1)
+    deps = {o.variable.name: [d.name for d in o.dependencies] for o in md.outputs}
+    assert deps["y[1]"] == [] and deps["n_steps"] == [] and deps["e"] == ["u[1]", "u[2]"]
+    assert {u.variable.name for u in md.initialUnknowns} == {
+        "y[1]", "y[2]", "e", "n_steps", "saturated"}
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    info = read_build_info(toy_fmu)
+    assert info["source_hash"] in md.generationTool
+    assert info["vendored_package"].startswith("ftcfmu_core_")
+    assert info["module"].startswith("ftctoy_gain_")
+    with zipfile.ZipFile(toy_fmu) as z:
+        names = set(z.namelist())
+    assert f"resources/{info['vendored_package']}/dynamics.py" in names
+    assert f"resources/{info['vendored_package']}/fmi_support.py" in names
+    assert f"resources/{info['module']}.py" in names
+    assert f"binaries/linux64/{md.coSimulation.modelIdentifier}.so" in names
+
+
+def test_fmutool_check(toy_fmu):
+    proc = subprocess.run([str(FMUTOOL), "-input", str(toy_fmu), "-check"],
+                          capture_output=True, text=True, timeout=120)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 0, text
+    assert "No semantic error" in text, text
+    assert not [ln for ln in text.splitlines() if "ERROR" in ln.upper().split("|")[0]], text
+
+
+def test_simulate_matches_slave_logic(toy_fmu):
+    params = {"a": 0.8, "K[2,1]": 0.3}
+    t = np.arange(N + 1) * DT
+    u = np.array([_u(k) for k in range(N + 1)])
+    sig = np.array(list(zip(t, u[:, 0], u[:, 1])),
+                   dtype=[("time", float), ("u[1]", float), ("u[2]", float)])
+    res = simulate_fmu(str(toy_fmu), stop_time=N * DT, step_size=DT, output_interval=DT,
+                       input=sig, start_values=params, output=["y[1]", "y[2]", "n_steps"])
+    y_ref, k_ref = _reference(params)
+    np.testing.assert_allclose(np.c_[res["y[1]"][1:], res["y[2]"][1:]], y_ref, rtol=0,
+                               atol=1e-12)
+    np.testing.assert_array_equal(res["n_steps"][1:], k_ref)
+
+
+def test_fmu_state_roundtrip_bit_identical(toy_fmu):
+    vr = _vrs(toy_fmu)
+    s = _slave(toy_fmu, start={"a": 0.95})
+    try:
+        _run(s, vr, 0, 7)
+        state = s.getFMUstate()
+        first = _run(s, vr, 7, 15)
+        s.setFMUstate(state)
+        again = _run(s, vr, 7, 15)
+        assert np.array_equal(first, again)
+        # serialize / deserialize into a fresh state object
+        blob = s.serializeFMUstate(state)
+        s.freeFMUstate(state)
+        _run(s, vr, 15, 18)
+        state2 = s.deSerializeFMUstate(blob)
+        s.setFMUstate(state2)
+        assert np.array_equal(_run(s, vr, 7, 15), first)
+        s.freeFMUstate(state2)
+        s.terminate()
+    finally:
+        s.freeInstance()
+
+
+_BAD_PARAM = r"""
+import json, sys, fmpy
+msgs = []
+def logger(env, name, status, category, message):
+    msgs.append([status, message.decode()])
+err = None
+try:
+    fmpy.simulate_fmu(sys.argv[1], stop_time=0.3, output_interval=0.1,
+                      start_values={"a": 2.0}, debug_logging=True, logger=logger)
+except Exception as exc:
+    err = str(exc)
+print(json.dumps({"error": err, "messages": msgs}))
+"""
+
+
+def test_bad_parameter_fails_with_logged_condition(toy_fmu):
+    # own process: pythonfmu reports Python exceptions as fmi2Fatal, after which
+    # further FMU use in the same process is unsafe
+    proc = subprocess.run([sys.executable, "-c", _BAD_PARAM, str(toy_fmu)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["error"] and "fmi2ExitInitializationMode" in out["error"]
+    errors = [m for st, m in out["messages"] if st == 3]
+    assert any("parameter a must satisfy |a| < 1 (got a=2.0)" in m for m in errors), out
+
+
+def test_two_versions_side_by_side(toy_fmu, tmp_path):
+    v2_dir = tmp_path / "toy_v2"
+    shutil.copytree(TOY_DIR, v2_dir, ignore=shutil.ignore_patterns("__pycache__"))
+    util = v2_dir / "ftctoy_core" / "util.py"
+    util.write_text(util.read_text().replace("SCALE = 1.0", "SCALE = 2.0"))
+    fmu2 = _build_toy(tmp_path / "out", v2_dir)
+    i1, i2 = read_build_info(toy_fmu), read_build_info(fmu2)
+    assert i1["vendored_package"] != i2["vendored_package"] and i1["module"] != i2["module"]
+
+    vr = _vrs(toy_fmu)
+    s1, s2 = _slave(toy_fmu, "v1"), _slave(fmu2, "v2")
+    try:
+        r1, r2 = _run(s1, vr, 0, 5), _run(s2, vr, 0, 5)
+        assert s1.getReal([vr["scale"]]) == [1.0] and s2.getReal([vr["scale"]]) == [2.0]
+        # x+ = a x + dt SCALE K u is linear in SCALE: version 2 is exactly twice version 1
+        np.testing.assert_allclose(r2[:, :2], 2.0 * r1[:, :2], rtol=1e-14, atol=0)
+        y_ref, _ = _reference({}, 5)
+        np.testing.assert_allclose(r1[:, :2], y_ref, rtol=0, atol=1e-12)
+    finally:
+        s1.freeInstance()
+        s2.freeInstance()
+
+
+def test_libcosim_runs_toy(toy_fmu):
+    from libcosim_helpers import step_fmu_in_libcosim
+    params = {"a": 0.8, "K[2,1]": 0.3}
+    u_funcs = {"u[1]": lambda t: _u(int(round(t / DT)))[0],
+               "u[2]": lambda t: _u(int(round(t / DT)))[1]}
+    rows = step_fmu_in_libcosim(toy_fmu, u_funcs, params, N * DT, DT,
+                                ["y[1]", "y[2]", "n_steps", "saturated"])
+    y_ref, k_ref = _reference(params)
+    np.testing.assert_allclose(rows[:, 0], np.arange(1, N + 1) * DT, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rows[:, 1:3], y_ref, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(rows[:, 3], k_ref)
+    assert set(rows[:, 4]) <= {0.0, 1.0}
+
+
+def test_is_stale_and_build_all(tmp_path):
+    toy = tmp_path / "toy"
+    shutil.copytree(TOY_DIR, toy, ignore=shutil.ignore_patterns("__pycache__"))
+    kw = dict(scripts=[str(toy / "ftctoy_gain.py")], core_package=toy / "ftctoy_core")
+    out = tmp_path / "out"
+    assert is_stale(out, **kw)  # nothing built yet
+    _build_toy(out, toy)
+    assert not is_stale(out, **kw)
+    util = toy / "ftctoy_core" / "util.py"
+    util.write_text(util.read_text() + "\n# changed\n")
+    assert is_stale(out, **kw)
+    with pytest.raises(FmuBuildError, match="missing FMU slave script.*nope_missing.py"):
+        build_all(tmp_path, scripts=["nope_missing.py"])
