@@ -226,6 +226,12 @@ def test_two_versions_side_by_side(toy_fmu, tmp_path):
         np.testing.assert_allclose(r2[:, :2], 2.0 * r1[:, :2], rtol=1e-14, atol=0)
         y_ref, _ = _reference({}, 5)
         np.testing.assert_allclose(r1[:, :2], y_ref, rtol=0, atol=1e-12)
+        # the vendored code was imported from the extracted FMUs' resources/, not the repo
+        for info in (i1, i2):
+            for mod in (info["vendored_package"], info["vendored_package"] + ".fmi_support",
+                        info["module"]):
+                f = Path(sys.modules[mod].__file__)
+                assert "resources" in f.parts and TOY_DIR not in f.parents, (mod, f)
     finally:
         s1.freeInstance()
         s2.freeInstance()
@@ -243,6 +249,20 @@ def test_libcosim_runs_toy(toy_fmu):
     np.testing.assert_allclose(rows[:, 1:3], y_ref, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(rows[:, 3], k_ref)
     assert set(rows[:, 4]) <= {0.0, 1.0}
+
+
+def test_unexpected_exception_is_logged():
+    from fmus.fmi_support import FtcSlave
+
+    class Broken(FtcSlave):
+        def do_step(self, current_time, step_size):
+            raise ZeroDivisionError("boom")
+
+    b = Broken(instance_name="b")
+    with pytest.raises(ZeroDivisionError):
+        b.do_step(0.0, 0.1)
+    assert [(m.status, m.msg) for m in b.log_queue] == [
+        (3, "b: do_step raised ZeroDivisionError: boom")]
 
 
 def test_is_stale_and_build_all(tmp_path):
