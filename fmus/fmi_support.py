@@ -120,6 +120,9 @@ def _declare(
         raise ValueError(f"variable {name!r}: Integer/Boolean cannot be continuous")
     if depends_on is not None and caus != Fmi2Causality.output:
         raise ValueError(f"variable {name!r}: depends_on is only meaningful for outputs")
+    if getter is None and not hasattr(slave, name):
+        raise ValueError(f"variable {name!r}: no getter given and {type(slave).__name__} has no "
+                         f"attribute {name!r} (array-style names need getter=/setter=)")
     kwargs: dict[str, Any] = dict(causality=caus, variability=var, initial=ini,
                                   description=description, getter=getter, setter=setter)
     v = cls(name, start=start, **kwargs)
