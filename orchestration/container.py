@@ -1,0 +1,95 @@
+"""Pack a whole system into one FMU with fmu-manipulation-toolbox (FMU Container).
+
+Semantics of the container (from ``fmu_manipulation_toolbox.container``):
+by default the embedded co-simulation FMUs all step from ``t_k`` with the
+inputs of ``t_k`` and the links are propagated after the step (Jacobi-like,
+optionally multithreaded); with ``sequential=True`` they step one after the
+other in the configuration order, each one with the outputs just computed by
+the previous ones (Gauss-Seidel).  At initialization it propagates the links
+in topological order.  :func:`export_container` therefore maps
+``"jacobi"`` to the default mode and ``"gauss-seidel"`` to sequential mode
+with the FMUs listed in our Gauss-Seidel order, so the container reproduces
+:func:`orchestration.master.run` for the same algorithm.
+
+Every recorded variable is readable by the name ``component.variable``: the
+container names the source of each link that way (a local variable) and the
+other recorded outputs are exposed as outputs with that name; unconnected inputs are not exposed (they keep their
+start values, like in our master).  Parameter and start values are stored as
+container start values.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+
+from .checks import check_system
+from .system import System, SystemFileError, as_system, split_ref
+
+__all__ = ["export_container"]
+
+
+def export_container(system: System | str | Path, out_path: str | Path,
+                     algorithm: str | None = None) -> Path:
+    """Build one FMI 2.0 co-simulation FMU containing the whole system.
+
+    Parameters
+    ----------
+    system : System or path
+        The system (checked first).
+    out_path : path
+        The container ``.fmu`` to write.
+    algorithm : {"gauss-seidel", "jacobi"}, optional
+        Scheduling inside the container (default: the system's algorithm).
+
+    Returns
+    -------
+    Path
+        ``out_path``.
+    """
+    from fmu_manipulation_toolbox.assembly import AssemblyError, AssemblyNode
+
+    system = as_system(system)
+    if algorithm is not None:
+        system = system.with_experiment(algorithm=algorithm)
+    chk = check_system(system)
+    out_path = Path(out_path).resolve()
+    exp = system.experiment
+    sequential = exp.algorithm == "gauss-seidel"
+    with tempfile.TemporaryDirectory(prefix="ftcfmu_container_") as tmp:
+        work = Path(tmp)
+        node = AssemblyNode(out_path.name, step_size=exp.step, sequential=sequential,
+                            auto_link=False, auto_input=False, auto_output=False,
+                            auto_parameter=False)
+        order = chk.order  # also the initialization order (topological, same loop cut as ours)
+        fname = {}
+        for i in order:
+            c = chk.components[i]
+            fname[c.name] = f"{c.name}.fmu"
+            shutil.copyfile(c.fmu, work / fname[c.name])
+            node.add_fmu(fname[c.name])
+        for conn in system.connections:
+            node.add_link(fname[conn.src], conn.src_var, fname[conn.dst], conn.dst_var)
+        for c in chk.components:
+            for v, value in c.starts:
+                text = ("1" if value else "0") if isinstance(value, bool) else repr(value) \
+                    if isinstance(value, float) else str(value)
+                node.add_start_value(fname[c.name], v.name, text)
+        linked = {(c.src, c.src_var) for c in system.connections}
+        for ref in chk.record:
+            cname, vname = split_ref(ref)
+            if (cname, vname) in linked:
+                continue  # the container already has it as local "component.variable"
+            v = chk.components[chk.index(cname)].variables[vname]
+            if v.causality != "output":
+                raise SystemFileError("the container can only expose outputs (record lists a "
+                                      f"{v.causality})", system.where, cname, vname)
+            node.add_output(fname[cname], vname, ref)
+        try:
+            node.make_fmu(work)
+        except AssemblyError as e:
+            raise SystemFileError(f"fmu-manipulation-toolbox: {e}", system.where) from None
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(str(work / out_path.name), out_path)
+    return out_path
