@@ -1,0 +1,130 @@
+"""Master algorithms against analytic results."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from orchestration.master import Master, SimulationError, run
+from orchestration.results import read_csv
+from orchestration.system import SystemFileWarning, load_system
+
+from conftest import H, toy_expected, write_system
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_ramp_into_integrator(ramp_system, algorithm):
+    r = run(ramp_system, algorithm=algorithm)
+    h, n = 0.1, 10
+    assert len(r) == n + 1
+    assert np.array_equal(r["time"], 0.0 + np.arange(n + 1) * h)   # t_k = t0 + k*h, not accumulated
+    k = np.arange(n + 1)
+    np.testing.assert_allclose(r["ramp.y"], k * h, rtol=0, atol=1e-14)
+    # GS: the integrator sees ramp(t_{k+1}); Jacobi: ramp(t_k)
+    expected = h * h * k * (k + 1) / 2 if algorithm == "gauss-seidel" else h * h * k * (k - 1) / 2
+    np.testing.assert_allclose(r["int.y"], expected, rtol=0, atol=1e-14)
+
+
+def test_jacobi_lags_gauss_seidel_by_one_step(ramp_system):
+    gs = run(ramp_system, algorithm="gauss-seidel")
+    ja = run(ramp_system, algorithm="jacobi")
+    np.testing.assert_allclose(ja["int.y"][1:], gs["int.y"][:-1], rtol=0, atol=1e-14)
+    assert abs(gs["int.y"][-1] - ja["int.y"][-1]) > 0.05     # and they really differ
+
+
+def test_oscillator_loop(tmp_path, fmus):
+    """Two integrators in a loop: explicit Euler (Jacobi) vs symplectic Euler (Gauss-Seidel)."""
+    path = write_system(tmp_path, "osc.toml", f"""
+        connections = ["a.y -> b.u", "b.y -> a.u"]
+        [experiment]
+        stop = 2.0
+        step = 0.05
+        [components.a]
+        fmu = "{fmus['ftcfix_integrator']}"
+        parameters = {{ x0 = 1.0 }}
+        [components.b]
+        fmu = "{fmus['ftcfix_integrator']}"
+        parameters = {{ k = -1.0 }}
+        """)
+    h, n = 0.05, 40
+    with pytest.warns(SystemFileWarning, match="loop through a, b"):
+        ja = run(path, algorithm="jacobi")
+        gs = run(path, algorithm="gauss-seidel")
+    mj, mg = np.array([[1, h], [-h, 1]]), np.array([[1, h], [-h, 1 - h * h]])
+    xj, xg = [np.array([1.0, 0.0])], [np.array([1.0, 0.0])]
+    for _ in range(n):
+        xj.append(mj @ xj[-1])
+        xg.append(mg @ xg[-1])
+    np.testing.assert_allclose(np.c_[ja["a.y"], ja["b.y"]], xj, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(np.c_[gs["a.y"], gs["b.y"]], xg, rtol=0, atol=1e-13)
+    # explicit Euler: energy grows by exactly (1 + h^2) per step
+    energy = ja["a.y"] ** 2 + ja["b.y"] ** 2
+    np.testing.assert_allclose(energy, (1 + h * h) ** np.arange(n + 1), rtol=1e-13)
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_toy_closed_loop_native_plant(toy_system, algorithm):
+    """Swap (a)+(b): native C plant with other variable names + plain state feedback."""
+    m = Master(toy_system, algorithm=algorithm)
+    assert [m.checked.components[i].name for i in m.checked.order] == ["plant", "ctrl"]
+    r = m.run()
+    x = toy_expected(100, algorithm)
+    np.testing.assert_allclose(r["plant.meas_0"], x[:, 0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r["plant.meas_1"], x[:, 1], rtol=0, atol=1e-12)
+
+
+def test_start_time_and_record_inputs(ramp_system):
+    sysm = load_system(ramp_system).with_experiment(start=0.5, stop=1.5).with_record(
+        ["int.u", "ramp.y", "int.y"])
+    gs = run(sysm)
+    ja = run(sysm, algorithm="jacobi")
+    assert gs.dtype.names == ("time", "int.u", "ramp.y", "int.y")
+    assert np.array_equal(gs["time"], 0.5 + np.arange(11) * 0.1)
+    # input recorded = value held during the step that ended at t_k
+    np.testing.assert_allclose(gs["int.u"], gs["ramp.y"], atol=1e-14)
+    np.testing.assert_allclose(ja["int.u"][1:], ja["ramp.y"][:-1], atol=1e-14)
+    assert ja["int.u"][0] == pytest.approx(0.5)    # initial propagation at t0
+
+
+def test_with_parameters_override(ramp_system):
+    base = load_system(ramp_system)
+    r = run(base.with_parameters({"ramp": {"slope": 2.0}, "int": {"x0": 1.0}}))
+    np.testing.assert_allclose(r["ramp.y"], 2 * r["time"], atol=1e-14)
+    assert r["int.y"][0] == 1.0
+    assert base.component("ramp").parameters == {}       # frozen: base unchanged
+
+
+def test_csv_matches_array(ramp_system, tmp_path):
+    r = run(ramp_system, out_dir=tmp_path / "out")
+    back = read_csv(tmp_path / "out" / "results.csv")
+    assert back.dtype.names == r.dtype.names
+    for n in r.dtype.names:
+        assert np.array_equal(back[n], r[n])
+
+
+@pytest.mark.parametrize("mode,text", [(0, "gives up"), (1, "exploded")])
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_failing_fmu_keeps_partial_results(tmp_path, fmus, mode, text, algorithm):
+    path = write_system(tmp_path, "fail.toml", f"""
+        connections = ["ramp.y -> bad.u"]
+        [experiment]
+        stop = 1.0
+        step = {H}
+        [components.ramp]
+        fmu = "{fmus['ftcfix_ramp']}"
+        [components.bad]
+        fmu = "{fmus['ftcfix_failing']}"
+        parameters = {{ mode = {mode}, fail_at = 0.5 }}
+        """)
+    with pytest.raises(SimulationError) as ei:
+        run(path, algorithm=algorithm, out_dir=tmp_path / "out")
+    e = ei.value
+    assert e.component == "bad" and e.call == "fmi2DoStep"
+    assert e.time == pytest.approx(0.5, abs=1e-12)
+    assert any(text in m for m in e.messages), e.messages
+    assert "t=0.5" in str(e) and "'bad'" in str(e)
+    # rows t_0 .. t_50 = 0.5 completed; the step from 0.5 failed
+    assert len(e.partial) == 51 and e.partial["time"][-1] == pytest.approx(0.5)
+    np.testing.assert_allclose(e.partial["ramp.y"], e.partial["time"], atol=1e-14)
+    on_disk = read_csv(tmp_path / "out" / "results.csv")
+    assert len(on_disk) == 51
+    assert np.array_equal(on_disk["bad.y"], e.partial["bad.y"])
