@@ -1,0 +1,81 @@
+"""In-process closed loop of the three components on the core library (no FMI).
+
+Sampled-data semantics (the same as the co-simulation master's Gauss-Seidel
+with direct-feedthrough resolution): at ``t_k = t0 + k h``
+
+1. plant output ``y_k = C x_k + v_k``;
+2. diagnoser: ``xhat_k`` from ``(w_k, y_k)`` (eq. 21, feedthrough);
+3. controller: ``u_k = G_k e - K_k xhat_k``;
+4. every component steps from ``t_k`` with these inputs: the plant holds
+   ``u_k`` over ``[t_k, t_{k+1})`` exactly, the diagnoser updates its
+   observers and estimates, the controller its activation and gains from the
+   diagnoser's outputs of the previous step (``gamma_hat``, alarms).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .diagnosis import Diagnoser
+from .pim import Accommodator
+from .plant import DiscretePlant
+
+__all__ = ["simulate_closed_loop", "ClosedLoopResult"]
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult:
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    xhat: np.ndarray
+    gamma: np.ndarray
+    gamma_hat: np.ndarray
+    fhat: np.ndarray
+    norms: np.ndarray
+    alarms: np.ndarray
+    isolated: np.ndarray
+    mode: np.ndarray
+    detection_time: float
+    activation_time: float
+
+
+def simulate_closed_loop(plant: DiscretePlant, diag: Diagnoser, ctrl: Accommodator, stop: float,
+                         h: float, t0: float = 0.0, oracle: bool = False) -> ClosedLoopResult:
+    """Run the integrated architecture from ``t0`` to ``stop`` with step ``h``.
+
+    Row k of every array is the value at ``t_k`` (inputs applied over the
+    step starting at ``t_k``; diagnoser outputs are those known after it).
+    """
+    nsteps = int(round((stop - t0) / h))
+    s = plant.config.system
+    T = nsteps + 1
+    rec = {k: np.zeros((T, d)) for k, d in
+           dict(x=s.n, y=s.m, u=s.p, xhat=s.n, gamma=s.p, gamma_hat=s.p, fhat=s.p, norms=s.p, alarms=s.p).items()}
+    iso, mode = np.zeros(T), np.zeros(T)
+    x = plant.config.x0.copy()
+    rng = plant.noise_rng()
+    ds, cs = diag.initial_state(), ctrl.initial_state()
+    gh, alarms = np.zeros(s.p), np.zeros(s.p)
+    for k in range(T):
+        t = t0 + k * h
+        y = plant.output(x, plant.draw_noise(rng))
+        xh = diag.xhat(ds, y)
+        u = ctrl.control(cs, xh)
+        g = plant.gamma(t)
+        rec["x"][k], rec["y"][k], rec["u"][k], rec["xhat"][k], rec["gamma"][k] = x, y, u, xh, g
+        mode[k] = ctrl.active(cs)
+        if k == nsteps:
+            rec["gamma_hat"][k], rec["alarms"][k] = gh, alarms
+            break
+        cs = ctrl.step(cs, t, gh, alarms, g if oracle else None)
+        ds, out = diag.step(ds, t, y, u)
+        gh, alarms = out.gamma_hat, out.alarms
+        rec["gamma_hat"][k], rec["fhat"][k], rec["norms"][k], rec["alarms"][k] = gh, out.fhat, out.norms, alarms
+        iso[k] = out.isolated
+        x = plant.step(x, u, t, h)
+    return ClosedLoopResult(
+        t=t0 + h * np.arange(T), isolated=iso, mode=mode,
+        detection_time=float(diag.view(ds, "t_det")[0]), activation_time=ctrl.activation_time(cs), **rec)

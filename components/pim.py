@@ -1,0 +1,259 @@
+"""Pseudo-Inverse Method accommodation (eq. 3-5, 25-26) and its activation test.
+
+Nominal gains (eq. 5): ``K_n = B^+ (A - M)``, ``G_n = B^+ N`` for the reference
+model ``x' = M x + N e`` (eq. 2).  The paper's eq. (28) gives ``K_n`` directly
+with ``G_n e = [0.5, 1]``; ``eig(A - B K_n)`` is then about ``-6.80, -2.57,
+-1.08, -0.93``, *not* the eigenvalues listed in eq. (27).  Our default
+reference model is therefore ``M = A - B K_n``, ``N = B``, ``e = [0.5, 1]``
+(so ``G_n = I``), which eq. (5) maps back to eq. (28)'s ``K_n`` exactly.
+
+Reconfigured gains (eq. 25): ``K_r = (B (I - Gamma))^+ (A - M)``, ``G_r =
+(B (I - Gamma))^+ N``.  The modified-PIM stability check reports whether
+``A - B (I - Gamma) K_r`` is Hurwitz and refuses unstable reconfigurations.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .lti import LTISystem, ModelError, as_matrix
+
+__all__ = ["PAPER_KN", "PAPER_E", "ReferenceModel", "PimDesign", "Reconfiguration", "reconfigure",
+           "paper_reference_model", "nominal_gains", "ActivationConfig", "Activation", "ACTIVATION_TESTS",
+           "Accommodator"]
+
+PAPER_KN = np.array([[7.5417, 0.5117, -1.8532, -7.5164],
+                     [4.4390, 0.3060, -0.9332, -3.7883]])  # eq. (28)
+PAPER_E = np.array([0.5, 1.0])  # G_n e of eq. (28)
+
+
+@dataclass(frozen=True)
+class ReferenceModel:
+    """Reference model ``x' = M x + N e`` of eq. (2)."""
+
+    M: np.ndarray
+    N: np.ndarray
+
+    def __post_init__(self) -> None:
+        M = as_matrix("M", self.M)
+        if M.shape[0] != M.shape[1]:
+            raise ModelError(f"M must be square, got {M.shape}")
+        object.__setattr__(self, "M", M)
+        object.__setattr__(self, "N", as_matrix("N", self.N, (M.shape[0], None)))
+
+
+def paper_reference_model(system: LTISystem, Kn: np.ndarray = PAPER_KN) -> ReferenceModel:
+    """``M = A - B K_n`` (eq. 28's K_n), ``N = B``: the model eq. (28) actually realises."""
+    return ReferenceModel(system.A - system.B @ np.asarray(Kn, float), system.B)
+
+
+def nominal_gains(system: LTISystem, ref: ReferenceModel) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (5): ``K_n = B^+ (A - M)``, ``G_n = B^+ N`` (B of full column rank)."""
+    if np.linalg.matrix_rank(system.B) < system.p:
+        raise ModelError(f"PIM needs rank(B) = p = {system.p}, got {np.linalg.matrix_rank(system.B)}")
+    Bp = np.linalg.pinv(system.B)
+    return Bp @ (system.A - ref.M), Bp @ ref.N
+
+
+@dataclass(frozen=True)
+class Reconfiguration:
+    """Result of eq. (25) for one ``Gamma`` estimate."""
+
+    K: np.ndarray
+    G: np.ndarray
+    eigenvalues: np.ndarray  # of A - B (I - Gamma) K
+    stable: bool
+    status: str  # 'ok' or the reason it is refused
+
+
+def reconfigure(system: LTISystem, ref: ReferenceModel, gamma: np.ndarray) -> Reconfiguration:
+    """Eq. (25) with the modified-PIM stability check.
+
+    ``status`` is ``'ok'`` when ``A - B (I - Gamma) K_r`` is Hurwitz, else a
+    message; a caller must not apply a refused reconfiguration.
+    """
+    gamma = np.asarray(gamma, float).reshape(-1)
+    if gamma.size != system.p or not np.all(np.isfinite(gamma)):
+        raise ModelError(f"gamma must be {system.p} finite values, got {gamma}")
+    if np.any(gamma < 0) or np.any(gamma >= 1):
+        return Reconfiguration(np.full((system.p, system.n), np.nan), np.full((system.p, ref.N.shape[1]), np.nan),
+                               np.full(system.n, np.nan), False, f"gamma = {gamma.tolist()} outside [0, 1)")
+    Bf = system.B * (1.0 - gamma)  # B (I - Gamma)
+    Bfp = np.linalg.pinv(Bf)
+    K, G = Bfp @ (system.A - ref.M), Bfp @ ref.N
+    eig = np.linalg.eigvals(system.A - Bf @ K)
+    stable = bool(np.all(eig.real < 0))
+    status = "ok" if stable else f"A - B(I - Gamma)K_r unstable: max Re(eig) = {eig.real.max():.4g}"
+    return Reconfiguration(K, G, eig, stable, status)
+
+
+@dataclass(frozen=True)
+class PimDesign:
+    """Nominal controller ``u = G_n e - K_n xhat`` (eq. 3) plus its reference model."""
+
+    system: LTISystem
+    ref: ReferenceModel
+    e: np.ndarray
+    Kn: np.ndarray = field(init=False)
+    Gn: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        e = np.asarray(self.e, float).reshape(-1)
+        if e.size != self.ref.N.shape[1] or not np.all(np.isfinite(e)):
+            raise ModelError(f"reference input e must have {self.ref.N.shape[1]} finite values, got {e}")
+        object.__setattr__(self, "e", e)
+        Kn, Gn = nominal_gains(self.system, self.ref)
+        object.__setattr__(self, "Kn", Kn)
+        object.__setattr__(self, "Gn", Gn)
+
+    def control(self, K: np.ndarray, G: np.ndarray, xhat: np.ndarray) -> np.ndarray:
+        """Eq. (3)/(26): ``u = G e - K xhat``."""
+        return G @ self.e - K @ xhat
+
+
+ACTIVATION_TESTS = ("settled", "oracle", "immediate", "never")
+
+
+@dataclass(frozen=True)
+class ActivationConfig:
+    """When to switch to the accommodating control (section 3.2).
+
+    ``test``:
+      * ``'settled'`` (default, online): a fault is isolated and every isolated
+        actuator's ``gamma_hat`` has spread (max - min) <= ``delta_settle``
+        over the last ``window`` seconds, with ``gamma_hat >= gamma_min``.
+      * ``'oracle'`` (simulation only, the paper's test): ``|gamma - gamma_hat|
+        <= delta_th`` on every actuator, after detection; needs the true gamma.
+      * ``'immediate'``: at isolation; ``'never'``: no accommodation.
+    """
+
+    test: str = "settled"
+    delta_th: float = 1e-3
+    delta_settle: float = 1e-3
+    window: float = 0.05
+    gamma_min: float = 0.01
+
+    def __post_init__(self) -> None:
+        if self.test not in ACTIVATION_TESTS:
+            raise ModelError(f"activation test {self.test!r} must be one of {ACTIVATION_TESTS}")
+        for name in ("delta_th", "delta_settle", "window", "gamma_min"):
+            v = getattr(self, name)
+            if not (v >= 0 and np.isfinite(v)):
+                raise ModelError(f"activation {name} = {v} must be finite and >= 0")
+
+
+@dataclass
+class Activation:
+    """Evaluates :class:`ActivationConfig` sample by sample (state in a flat vector)."""
+
+    config: ActivationConfig
+    p: int
+    h: float
+
+    def __post_init__(self) -> None:
+        self.nwin = max(1, int(round(self.config.window / self.h)))
+        # layout: [active, t_act, count, ring(nwin * p)]
+        self.state_size = 3 + self.nwin * self.p
+
+    def initial_state(self) -> np.ndarray:
+        st = np.zeros(self.state_size)
+        st[1] = np.nan
+        return st
+
+    def step(self, st: np.ndarray, t: float, isolated: np.ndarray, gamma_hat: np.ndarray,
+             gamma_true: np.ndarray | None = None) -> np.ndarray:
+        """Update with the inputs at ``t``; once active it stays active (latched)."""
+        c = self.config
+        st = st.copy()
+        if st[0] or c.test == "never":
+            return st
+        iso = np.asarray(isolated, float) > 0.5
+        g = np.asarray(gamma_hat, float)
+        ring = st[3:].reshape(self.nwin, self.p)
+        k = int(st[2])
+        ring[k % self.nwin] = g
+        st[2] = k + 1
+        fire = False
+        if iso.any():
+            if c.test == "immediate":
+                fire = True
+            elif c.test == "settled":
+                if st[2] >= self.nwin:
+                    spread = ring[:, iso].max(axis=0) - ring[:, iso].min(axis=0)
+                    fire = bool(np.all(spread <= c.delta_settle) and np.all(g[iso] >= c.gamma_min))
+            elif c.test == "oracle":
+                if gamma_true is None:
+                    raise ModelError("the oracle activation test needs the true gamma")
+                fire = bool(np.all(np.abs(np.asarray(gamma_true, float) - g) <= c.delta_th))
+        else:
+            st[2] = 0  # the window only counts samples since isolation
+        if fire:
+            st[0], st[1] = 1.0, t
+        return st
+
+
+@dataclass
+class Accommodator:
+    """The accommodating controller: eq. (3) before activation, eq. (25)-(26) after.
+
+    After activation the gains are recomputed at every sample from the latest
+    ``gamma_hat`` (eq. 25 "on line"); a refused reconfiguration (unstable, or
+    gamma outside [0, 1)) keeps the previous gains and counts a refusal.
+    State vector: ``[activation state, K (p*n), G (p*q), refusals]``.
+    """
+
+    design: PimDesign
+    activation: ActivationConfig
+    h: float
+
+    def __post_init__(self) -> None:
+        s = self.design.system
+        self._act = Activation(self.activation, s.p, self.h)
+        self._nk = s.p * s.n
+        self._ng = self.design.Gn.size
+        self.state_size = self._act.state_size + self._nk + self._ng + 1
+
+    def initial_state(self) -> np.ndarray:
+        a = self._act.state_size
+        st = np.zeros(self.state_size)
+        st[:a] = self._act.initial_state()
+        st[a:a + self._nk] = self.design.Kn.ravel()
+        st[a + self._nk:a + self._nk + self._ng] = self.design.Gn.ravel()
+        return st
+
+    def gains(self, st: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a = self._act.state_size
+        K = st[a:a + self._nk].reshape(self.design.Kn.shape)
+        G = st[a + self._nk:a + self._nk + self._ng].reshape(self.design.Gn.shape)
+        return K, G
+
+    def control(self, st: np.ndarray, xhat: np.ndarray) -> np.ndarray:
+        """``u = G e - K xhat`` with the gains in force (direct feedthrough of xhat)."""
+        K, G = self.gains(st)
+        return self.design.control(K, G, np.asarray(xhat, float))
+
+    def active(self, st: np.ndarray) -> bool:
+        return bool(st[0])
+
+    def activation_time(self, st: np.ndarray) -> float:
+        return float(st[1])
+
+    def refusals(self, st: np.ndarray) -> int:
+        return int(st[-1])
+
+    def step(self, st: np.ndarray, t: float, gamma_hat: np.ndarray, isolated: np.ndarray,
+             gamma_true: np.ndarray | None = None) -> np.ndarray:
+        """Update activation and, once active, the gains from ``gamma_hat`` at ``t``."""
+        a = self._act.state_size
+        new = st.copy()
+        new[:a] = self._act.step(st[:a], t, isolated, gamma_hat, gamma_true)
+        if new[0]:
+            g = np.where(np.asarray(isolated, float) > 0.5, np.asarray(gamma_hat, float), 0.0)
+            rec = reconfigure(self.design.system, self.design.ref, g)
+            if rec.status == "ok":
+                new[a:a + self._nk] = rec.K.ravel()
+                new[a + self._nk:a + self._nk + self._ng] = rec.G.ravel()
+            else:
+                new[-1] += 1
+        return new
