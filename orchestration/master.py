@@ -332,18 +332,20 @@ class Master:
     def _loop(self, ctx, vec, rec_idx, plan, t0, h, n):
         rows, writer, take = ctx.rows, ctx.writer, np.take
         jacobi = self.system.experiment.algorithm == "jacobi"
-        order = self.checked.order
-        items = [(slaves_i.c, slaves_i.set_real, slaves_i.do_step, slaves_i.get_real, *plan[i], slaves_i)
-                 for i, slaves_i in ((i, ctx.slaves[i]) for i in (range(len(plan)) if jacobi else order))]
+        order = range(len(plan)) if jacobi else self.checked.order
+        items = [(ctx.slaves[i].c, ctx.slaves[i].set_real, ctx.slaves[i].do_step, ctx.slaves[i].get_real,
+                  *plan[i], ctx.slaves[i]) for i in order]
+        with_in = [it for it in items if it[7]]
         fail = ctx.fail
+        rec = rows[:, 1:]
+        flush = writer.flush_every if writer is not None else 0
         for k in range(n):
             t = t0 + k * h
             if jacobi:
-                for c, set_real, do_step, _g, _ov, _no, _op, n_in, in_vr, in_ptr, in_view, src_idx, s in items:
-                    if n_in:
-                        take(vec, src_idx, out=in_view)
-                        if set_real(c, in_vr, n_in, in_ptr) > 1:
-                            fail(s, "fmi2SetReal", t, k)
+                for c, set_real, _d, _g, _ov, _no, _op, n_in, in_vr, in_ptr, in_view, src_idx, s in with_in:
+                    take(vec, src_idx, out=in_view)
+                    if set_real(c, in_vr, n_in, in_ptr) > 1:
+                        fail(s, "fmi2SetReal", t, k)
                 for c, _s, do_step, _g, *_r, s in items:
                     st = do_step(c, t, h, 1)
                     if st > 1:
@@ -362,10 +364,9 @@ class Master:
                         fail(s, "fmi2DoStep", t, k, st)
                     if get_real(c, out_vr, n_out, out_ptr) > 1:
                         fail(s, "fmi2GetReal", t, k)
-            row = rows[k + 1]
-            row[0] = t0 + (k + 1) * h
-            take(vec, rec_idx, out=row[1:])
-            if writer is not None:
+            rec[k + 1] = vec[rec_idx]
+            rows[k + 1, 0] = t0 + (k + 1) * h
+            if flush and (k + 2) % flush == 0:
                 writer.write_upto(rows, k + 2)
 
     def _loop_timed(self, ctx, vec, rec_idx, plan, t0, h, n) -> float:
