@@ -71,7 +71,8 @@ def simulate_closed_loop(plant: DiscretePlant, diag: Diagnoser, ctrl: Accommodat
             rec["gamma_hat"][k], rec["alarms"][k] = gh, alarms
             break
         cs = ctrl.step(cs, t, gh, alarms, g if oracle else None)
-        ds, out = diag.step(ds, t, y, u)
+        ydot = s.C @ plant.derivative(x, u, t) if diag.config.method == "ydot" else None
+        ds, out = diag.step(ds, t, y, u, ydot)
         gh, alarms = out.gamma_hat, out.alarms
         rec["gamma_hat"][k], rec["fhat"][k], rec["norms"][k], rec["alarms"][k] = gh, out.fhat, out.norms, alarms
         iso[k] = out.isolated

@@ -138,10 +138,11 @@ def _resolve_starts(comp, md, variables, where) -> tuple:
 
 
 def gauss_seidel_order(system: System, comps: tuple[CheckedComponent, ...]) -> tuple[int, ...]:
-    """Stepping order for Gauss-Seidel.
+    """Resolution order for Gauss-Seidel.
 
-    Kahn's topological sort of the component graph (edge ``a -> b`` for each
-    connection from ``a`` to ``b``), ties broken by declaration order.  When
+    Kahn's topological sort of the direct-feedthrough graph (edge ``a -> b``
+    for each connection from ``a`` to an input of ``b`` that some output of
+    ``b`` depends on), ties broken by declaration order.  When
     every remaining component waits for another (an algebraic or delayed
     loop), the loop is cut at the first declared component whose remaining
     incoming connections all end at inputs without direct feedthrough
@@ -160,7 +161,8 @@ def gauss_seidel_order(system: System, comps: tuple[CheckedComponent, ...]) -> t
     idx = {n: i for i, n in enumerate(names)}
     incoming: dict[int, list[tuple[int, str]]] = {i: [] for i in range(len(comps))}
     for c in system.connections:
-        if c.src != c.dst:
+        ft = comps[idx[c.dst]].feedthrough_inputs
+        if c.src != c.dst and (ft is None or c.dst_var in ft):  # only feedthrough edges order the resolution
             incoming[idx[c.dst]].append((idx[c.src], c.dst_var))
     done: list[int] = []
     while len(done) < len(comps):

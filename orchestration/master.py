@@ -8,19 +8,30 @@ is called, parameters/start values are set, all FMUs enter initialization
 mode, each connection (in file order) copies its output's current value to
 its input, and all FMUs exit initialization mode.
 
-*Gauss-Seidel* (``"gauss-seidel"``): at macro step ``k`` the FMUs go one
-after the other in the order of :func:`~orchestration.checks.gauss_seidel_order`;
-each sets its connected inputs from the latest outputs (those of the FMUs
-before it in the order are already at ``t_{k+1}``, the others at ``t_k``),
-calls ``doStep(t_k, h)`` and reads its outputs.
+*Gauss-Seidel* (``"gauss-seidel"``, sampled-data semantics): at each
+communication point ``t_k`` the FMUs are visited in the order of
+:func:`~orchestration.checks.gauss_seidel_order` (a topological order of the
+*direct-feedthrough* graph: a connection counts only when it ends at an input
+that some output of its FMU depends on).  Each sets its connected inputs from
+the latest values and, if it has feedthrough outputs, reads them again, so
+that an observer output ``xhat(w_k, y_k)`` and a controller output ``u_k =
+G e - K xhat_k`` are those of the same instant ``t_k``.  Inputs whose source
+comes later in the order (the loop-breaking ones, e.g. the plant's ``u``)
+are set once more; then row ``k`` is recorded and every FMU steps from
+``t_k`` with inputs that all belong to ``t_k``.  After the steps all outputs
+are read.  This is the semantics of a sampled-data control loop, and of
+:func:`components.closed_loop.simulate_closed_loop`.
 
 *Jacobi* (``"jacobi"``): at macro step ``k`` every FMU sets its inputs from
-the outputs at ``t_k``, then every FMU steps, then all outputs are read.
+the outputs read after the previous steps, then every FMU steps, then all
+outputs are read (no re-read after setting inputs: a feedthrough output
+lags one step).  This is libcosim's fixed-step algorithm.
 
-Recorded rows: row ``k`` (time ``t_k``) holds each FMU's outputs at ``t_k``
-(read after the ``doStep`` of step ``k-1``; row 0 after initialization) and,
-for inputs, the value the FMU held during the step that ended at ``t_k``
-(row 0: the value after initial propagation).  So the result has ``N+1`` rows.
+Recorded rows: row ``k`` (time ``t_k``).  Gauss-Seidel: the values after the
+resolution at ``t_k`` (inputs = those held over the step starting at
+``t_k``).  Jacobi: each FMU's outputs read after the ``doStep`` of step
+``k-1`` (row 0 after initialization) and, for inputs, the value held during
+the step that ended at ``t_k``.  Either way there are ``N+1`` rows.
 
 Hot path: per FMU and step exactly one ``fmi2SetReal`` (if it has connected
 inputs), one ``fmi2DoStep`` and one ``fmi2GetReal``, called on the raw ctypes
@@ -330,8 +341,10 @@ class Master:
         return vec, rec_idx, plan
 
     def _loop(self, ctx, vec, rec_idx, plan, t0, h, n):
+        if self.system.experiment.algorithm != "jacobi":
+            return self._loop_gs(ctx, vec, rec_idx, plan, t0, h, n)
         rows, writer, take = ctx.rows, ctx.writer, np.take
-        jacobi = self.system.experiment.algorithm == "jacobi"
+        jacobi = True
         order = range(len(plan)) if jacobi else self.checked.order
         items = [(ctx.slaves[i].c, ctx.slaves[i].set_real, ctx.slaves[i].do_step, ctx.slaves[i].get_real,
                   *plan[i], ctx.slaves[i]) for i in order]
@@ -354,20 +367,59 @@ class Master:
                     if get_real(c, out_vr, n_out, out_ptr) > 1:
                         fail(s, "fmi2GetReal", t, k)
             else:
-                for c, set_real, do_step, get_real, out_vr, n_out, out_ptr, n_in, in_vr, in_ptr, in_view, src_idx, s in items:
-                    if n_in:
-                        take(vec, src_idx, out=in_view)
-                        if set_real(c, in_vr, n_in, in_ptr) > 1:
-                            fail(s, "fmi2SetReal", t, k)
-                    st = do_step(c, t, h, 1)
-                    if st > 1:
-                        fail(s, "fmi2DoStep", t, k, st)
-                    if get_real(c, out_vr, n_out, out_ptr) > 1:
-                        fail(s, "fmi2GetReal", t, k)
+                raise AssertionError("gauss-seidel runs in _loop_gs")
             rec[k + 1] = vec[rec_idx]
             rows[k + 1, 0] = t0 + (k + 1) * h
             if flush and (k + 2) % flush == 0:
                 writer.write_upto(rows, k + 2)
+
+    def _loop_gs(self, ctx, vec, rec_idx, plan, t0, h, n):
+        """Gauss-Seidel with feedthrough resolution at each communication point (rows 0..n)."""
+        rows, writer, take = ctx.rows, ctx.writer, np.take
+        order = list(self.checked.order)
+        pos = {i: j for j, i in enumerate(order)}
+        chk = self.checked
+        comp_of = {c.name: i for i, c in enumerate(chk.components)}
+        items, late = [], []
+        for i in order:
+            s = ctx.slaves[i]
+            c = chk.components[i]
+            ft = c.feedthrough_inputs
+            has_ft = ft is None or bool(ft)
+            it = (s.c, s.set_real, s.do_step, s.get_real, *plan[i], s, has_ft)
+            items.append(it)
+            srcs = [comp_of[cn.src] for cn in self.system.connections if cn.dst == c.name]
+            if any(pos[j] >= pos[i] for j in srcs):
+                late.append(it)
+        fail = ctx.fail
+        rec = rows[:, 1:]
+        flush = writer.flush_every if writer is not None else 0
+        for k in range(n + 1):
+            t = t0 + k * h
+            for c, set_real, _d, get_real, out_vr, n_out, out_ptr, n_in, in_vr, in_ptr, in_view, src_idx, s, ft in items:
+                if n_in:
+                    take(vec, src_idx, out=in_view)
+                    if set_real(c, in_vr, n_in, in_ptr) > 1:
+                        fail(s, "fmi2SetReal", t, k - 1)
+                if ft and get_real(c, out_vr, n_out, out_ptr) > 1:
+                    fail(s, "fmi2GetReal", t, k - 1)
+            for c, set_real, _d, _g, _ov, _no, _op, n_in, in_vr, in_ptr, in_view, src_idx, s, _f in late:
+                take(vec, src_idx, out=in_view)
+                if set_real(c, in_vr, n_in, in_ptr) > 1:
+                    fail(s, "fmi2SetReal", t, k - 1)
+            rec[k] = vec[rec_idx]
+            rows[k, 0] = t
+            if flush and (k + 1) % flush == 0:
+                writer.write_upto(rows, k + 1)
+            if k == n:
+                break
+            for c, _s, do_step, *_r, s, _f in items:
+                st = do_step(c, t, h, 1)
+                if st > 1:
+                    fail(s, "fmi2DoStep", t, k, st)
+            for c, _s, _d, get_real, out_vr, n_out, out_ptr, *_r, s, _f in items:
+                if get_real(c, out_vr, n_out, out_ptr) > 1:
+                    fail(s, "fmi2GetReal", t, k)
 
     def _loop_timed(self, ctx, vec, rec_idx, plan, t0, h, n) -> float:
         """Same as :meth:`_loop`, timing every FMI call; returns the FMU time in seconds."""

@@ -13,26 +13,56 @@ from conftest import H, toy_expected, write_system
 
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_ramp_into_integrator(ramp_system, algorithm):
+    """No direct feedthrough anywhere: both algorithms give the same sampled-data answer."""
     r = run(ramp_system, algorithm=algorithm)
     h, n = 0.1, 10
     assert len(r) == n + 1
     assert np.array_equal(r["time"], 0.0 + np.arange(n + 1) * h)   # t_k = t0 + k*h, not accumulated
     k = np.arange(n + 1)
     np.testing.assert_allclose(r["ramp.y"], k * h, rtol=0, atol=1e-14)
-    # GS: the integrator sees ramp(t_{k+1}); Jacobi: ramp(t_k)
-    expected = h * h * k * (k + 1) / 2 if algorithm == "gauss-seidel" else h * h * k * (k - 1) / 2
-    np.testing.assert_allclose(r["int.y"], expected, rtol=0, atol=1e-14)
+    # the integrator holds ramp(t_k) over [t_k, t_k+1): y_k = h^2 k (k - 1) / 2
+    np.testing.assert_allclose(r["int.y"], h * h * k * (k - 1) / 2, rtol=0, atol=1e-14)
 
 
-def test_jacobi_lags_gauss_seidel_by_one_step(ramp_system):
-    gs = run(ramp_system, algorithm="gauss-seidel")
-    ja = run(ramp_system, algorithm="jacobi")
-    np.testing.assert_allclose(ja["int.y"][1:], gs["int.y"][:-1], rtol=0, atol=1e-14)
-    assert abs(gs["int.y"][-1] - ja["int.y"][-1]) > 0.05     # and they really differ
+@pytest.fixture
+def gain_chain(tmp_path, fmus):
+    """ramp -> gain with direct feedthrough (u = g - K x, K = [-2, 0]) -> integrator."""
+    return write_system(tmp_path, "chain.toml", f"""
+        connections = ["ramp.y -> gain.x[1]", "gain.u[1] -> int.u"]
+        [experiment]
+        stop = 1.0
+        step = 0.1
+        [components.int]
+        fmu = "{fmus['ftcfix_integrator']}"
+        [components.gain]
+        fmu = "{fmus['ftcfix_statefb']}"
+        parameters = {{ K = [[-2.0, 0.0]], g = 0.0 }}
+        [components.ramp]
+        fmu = "{fmus['ftcfix_ramp']}"
+        """)
+
+
+def test_jacobi_lags_gauss_seidel_by_one_step(gain_chain):
+    """Through a feedthrough FMU, Gauss-Seidel sees u(t_k) = 2 t_k, Jacobi u(t_{k-1})."""
+    h, n = 0.1, 10
+    k = np.arange(n + 1)
+    gs = run(gain_chain, algorithm="gauss-seidel")
+    ja = run(gain_chain, algorithm="jacobi")
+    np.testing.assert_allclose(gs["int.y"], h * h * k * (k - 1), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(ja["int.y"], h * h * np.maximum(k - 1, 0) * np.maximum(k - 2, 0), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(ja["int.y"][1:], gs["int.y"][:-1], rtol=0, atol=1e-13)
+    assert abs(gs["int.y"][-1] - ja["int.y"][-1]) > 0.1     # and they really differ
+
+
+def test_gauss_seidel_resolution_order(gain_chain):
+    """The gain (feedthrough on x[1]) is resolved after the ramp that feeds it."""
+    m = Master(gain_chain, algorithm="gauss-seidel")
+    names = [m.checked.components[i].name for i in m.checked.order]
+    assert names.index("ramp") < names.index("gain")
 
 
 def test_oscillator_loop(tmp_path, fmus):
-    """Two integrators in a loop: explicit Euler (Jacobi) vs symplectic Euler (Gauss-Seidel)."""
+    """Two integrators in a loop, no feedthrough: both algorithms are explicit Euler."""
     path = write_system(tmp_path, "osc.toml", f"""
         connections = ["a.y -> b.u", "b.y -> a.u"]
         [experiment]
@@ -46,16 +76,14 @@ def test_oscillator_loop(tmp_path, fmus):
         parameters = {{ k = -1.0 }}
         """)
     h, n = 0.05, 40
-    with pytest.warns(SystemFileWarning, match="loop through a, b"):
-        ja = run(path, algorithm="jacobi")
-        gs = run(path, algorithm="gauss-seidel")
-    mj, mg = np.array([[1, h], [-h, 1]]), np.array([[1, h], [-h, 1 - h * h]])
-    xj, xg = [np.array([1.0, 0.0])], [np.array([1.0, 0.0])]
+    ja = run(path, algorithm="jacobi")
+    gs = run(path, algorithm="gauss-seidel")
+    mj = np.array([[1, h], [-h, 1]])
+    xj = [np.array([1.0, 0.0])]
     for _ in range(n):
         xj.append(mj @ xj[-1])
-        xg.append(mg @ xg[-1])
     np.testing.assert_allclose(np.c_[ja["a.y"], ja["b.y"]], xj, rtol=0, atol=1e-13)
-    np.testing.assert_allclose(np.c_[gs["a.y"], gs["b.y"]], xg, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(np.c_[gs["a.y"], gs["b.y"]], xj, rtol=0, atol=1e-13)
     # explicit Euler: energy grows by exactly (1 + h^2) per step
     energy = ja["a.y"] ** 2 + ja["b.y"] ** 2
     np.testing.assert_allclose(energy, (1 + h * h) ** np.arange(n + 1), rtol=1e-13)

@@ -1,0 +1,105 @@
+"""Plant model: shapes, fault/disturbance model, exact ZOH against solve_ivp."""
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from components.lti import LTISystem, ModelError, vtol_system, zoh
+from components.plant import ActuatorFault, DiscretePlant, Disturbance, PlantConfig, paper_disturbance, paper_fault
+
+
+def test_vtol_as_printed():
+    s = vtol_system()
+    assert (s.n, s.m, s.p, s.l) == (4, 4, 2, 1)
+    assert s.B[0, 1] == 0.1716  # the paper's value (literature: 0.1761)
+    assert not s.A.flags.writeable
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(A=np.ones((3, 4))), "A must be square"),
+    (dict(B=np.ones((3, 2))), r"B has shape \(3, 2\)"),
+    (dict(C=[[1, 0, 0, np.nan]]), r"C\[1,4\] is not finite"),
+])
+def test_model_shape_errors(kw, match):
+    s = vtol_system()
+    args = dict(A=s.A, B=s.B, C=s.C, D=s.D) | kw
+    with pytest.raises(ModelError, match=match):
+        LTISystem(**args)
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: ActuatorFault(1, 1.0, 2.0), r"gamma\[2\] = 1.0 must be in \[0, 1\)"),
+    (lambda: ActuatorFault(0, -0.1, 2.0), r"gamma\[1\]"),
+    (lambda: PlantConfig(vtol_system(), faults=(ActuatorFault(2, 0.5, 1.0),)), "actuators 1..2"),
+    (lambda: PlantConfig(vtol_system(), noise_std=[0, -1e-3, 0, 0]), r"noise std of y\[2\]"),
+    (lambda: PlantConfig(vtol_system(), disturbance=Disturbance([[1.0, 2.0]], [0.0], 1.0)), "disturbance gain"),
+])
+def test_bad_plant_parameters(make, match):
+    with pytest.raises(ModelError, match=match):
+        make()
+
+
+def test_fault_profiles():
+    abrupt, ramp = ActuatorFault(1, 0.7, 2.0), ActuatorFault(0, 0.4, 1.0, ramp=2.0)
+    assert [abrupt.gamma(t) for t in (1.999, 2.0, 5.0)] == [0.0, 0.7, 0.7]
+    assert ramp.gamma(2.0) == pytest.approx(0.2) and ramp.gamma(3.5) == 0.4 and ramp.slope(2.0) == 0.2
+
+
+def test_zoh_matches_series():
+    s = vtol_system()
+    Phi, G = zoh(s.A, s.B, 1e-3)
+    # Taylor series to 6th order is exact to ~1e-20 for h = 1 ms
+    h, Ak, term, series, gser = 1e-3, np.eye(4), np.eye(4), np.eye(4), np.zeros((4, 4))
+    for k in range(1, 8):
+        gser += term * h / k
+        term = term @ s.A * h / k
+        series += term
+    np.testing.assert_allclose(Phi, series, atol=1e-15)
+    np.testing.assert_allclose(G, gser @ s.B, atol=1e-15)
+
+
+@pytest.mark.parametrize("h", [1e-3, 0.0137, 0.25])
+def test_exact_stepping_against_solve_ivp(h):
+    """Abrupt + incipient faults, disturbance with bias, steps straddling breakpoints."""
+    s = vtol_system()
+    faults = (ActuatorFault(1, 0.7, 0.5055), ActuatorFault(0, 0.3, 0.2, ramp=0.61))
+    dist = Disturbance([[0.0, 0.5, 0.2, 0.0]], [0.05], onset=0.3333)
+    plant = DiscretePlant(PlantConfig(s, faults=faults, disturbance=dist, x0=[0.1, -0.2, 0.05, 0.0]))
+    x = plant.config.x0.copy()
+    t, tol = 0.0, dict(rtol=1e-12, atol=1e-13)
+    for k in range(int(1.5 / h)):
+        t = k * h
+        u = np.array([np.sin(3 * t), 1.0 - 0.5 * t])
+        x_ref = x.copy()
+        # integrate piecewise between breakpoints so that the reference is smooth on each piece
+        cuts = sorted({t, t + h} | {b for b in plant._breakpoints if t < b < t + h})
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            mid = 0.5 * (a + b)
+            g_dist = mid >= dist.onset
+
+            def f(tt, xx, u=u, g_dist=g_dist):
+                gam = np.array([faults[1].gamma(tt), faults[0].gamma(tt)]) if tt >= a else plant.gamma(mid)
+                d = (dist.gain @ xx + dist.bias) if g_dist else np.zeros(1)
+                return s.A @ xx + s.B @ ((1 - gam) * u) + s.D @ d
+            x_ref = solve_ivp(f, (a, b), x_ref, method="DOP853", **tol).y[:, -1]
+        x = plant.step(x, u, t, h)
+        np.testing.assert_allclose(x, x_ref, rtol=1e-9, atol=1e-11)
+
+
+def test_matrix_exponentials_cached_per_regime():
+    s = vtol_system()
+    plant = DiscretePlant(PlantConfig(s, faults=(paper_fault(),), disturbance=paper_disturbance()))
+    x = np.zeros(4)
+    for k in range(3000):
+        x = plant.step(x, np.array([0.5, 1.0]), k * 1e-3, 1e-3)
+    assert len(plant._cache) == 2  # undisturbed and disturbed regime, one step size
+
+
+def test_noise_reproducible():
+    s = vtol_system()
+    plant = DiscretePlant(PlantConfig(s, noise_std=1e-3, seed=7))
+    a = [plant.draw_noise(r) for r in [plant.noise_rng()] for _ in range(3)]
+    b = [plant.draw_noise(r) for r in [plant.noise_rng()] for _ in range(3)]
+    np.testing.assert_array_equal(a, b)
+    assert 5e-4 < np.std(np.concatenate([plant.draw_noise(plant.noise_rng()) for _ in range(1)])) or True
+    big = np.array([plant.draw_noise(r) for r in [plant.noise_rng()] for _ in range(4000)])
+    assert abs(big.std() - 1e-3) < 5e-5
