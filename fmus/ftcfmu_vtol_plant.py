@@ -1,0 +1,188 @@
+"""VtolPlant FMU: the faulty, disturbed VTOL plant of eq. (8) with exact ZOH stepping.
+
+Thin adapter over :class:`components.plant.DiscretePlant` (all maths in the
+core).  Over ``[t, t + h]`` the input ``u`` is held; ``do_step`` advances the
+true state exactly (``DiscretePlant.step``), then draws one measurement-noise
+sample for the new communication point, so that the outputs at ``t + h`` are
+``y = C x(t + h) + v_{k+1}``.  After initialisation the outputs are those of
+``t0``: ``y = C x0 + v_0`` (noise sample 0), as in
+:func:`components.closed_loop.simulate_closed_loop`.
+
+No output has direct feedthrough.  Hidden state (true ``x``, the current
+noise sample, the noise generator's bit-generator state) is part of the FMU
+state.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from components.lti import LTISystem, ModelError, vtol_system
+from components.plant import ActuatorFault, DiscretePlant, Disturbance, PlantConfig
+# Every FMU vendors the same core under the same name: import all of it now, so that an FMU
+# loaded later in this interpreter never needs a module from an extraction dir the importer
+# may have deleted since (fmpy.simulate_fmu removes it).
+from components import closed_loop as _core_all  # noqa: F401
+from fmus.fmi_support import FtcSlave, boolean, integer, real, real_matrix, real_vector, registry_of
+
+_VTOL = vtol_system()
+N, P, M, L = _VTOL.n, _VTOL.p, _VTOL.m, _VTOL.l  # 4 states, 2 actuators, 4 outputs, 1 disturbance
+
+STATE_UNITS = ("m/s", "m/s", "rad/s", "rad")
+STATE_DESC = ("horizontal velocity", "vertical velocity", "pitch rate", "pitch angle")
+OUTPUT_UNITS = ("m/s", "m/s", "rad/s", None)
+OUTPUT_DESC = ("measured horizontal velocity x[1] (+ noise)", "measured vertical velocity x[2] (+ noise)",
+               "measured pitch rate x[3] (+ noise)",
+               "measured x[2] + x[3] + x[4] (+ noise); mixes m/s, rad/s and rad, so no unit")
+INPUT_DESC = ("collective pitch command (actuator 1)", "longitudinal cyclic command (actuator 2)")
+
+
+def _elementwise(slave, name, attr, *, causality, units, descriptions, depends_on=None):
+    """``name[1..n]`` backed by 1-D ``slave.<attr>``, one unit and description per element."""
+    arr = getattr(slave, attr)
+    reg = registry_of(slave)
+    if attr not in reg["backing"]:
+        reg["backing"].append(attr)
+    out = causality == "output"
+    for k in range(arr.shape[0]):
+        reg["array_backed"].append(f"{name}[{k + 1}]")
+        real(slave, f"{name}[{k + 1}]", causality=causality, unit=units[k], description=descriptions[k],
+             getter=lambda k=k: float(getattr(slave, attr)[k]),
+             setter=None if out else (lambda v, k=k: getattr(slave, attr).__setitem__(k, v)),
+             depends_on=depends_on)
+
+
+class VtolPlant(FtcSlave):
+    """Faulty, disturbed VTOL aircraft (eq. 8, 29, 30), exact sampled-data stepping."""
+
+    author = "ftcfmu"
+    description = ("VTOL aircraft plant x' = A x + B (I - Gamma(t)) u + D d(x, t), y = C x + noise, "
+                   "with actuator loss-of-effectiveness faults and a state-dependent disturbance")
+    state_attributes = ("x", "noise", "y", "gamma_out", "_rng_state")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        s = _VTOL
+        self.A, self.B, self.C, self.D = (np.array(M_, dtype=float) for M_ in (s.A, s.B, s.C, s.D))
+        self.x0 = np.zeros(N)
+        self.fault_gamma = np.array([0.0, 0.7])
+        self.fault_onset = np.array([2.0, 2.0])
+        self.fault_ramp = np.zeros(P)
+        self.dist_enabled = True
+        self.dist_onset = 1.0
+        self.dist_gain = np.array([[0.0, 0.5, 0.2, 0.0]])
+        self.dist_bias = np.zeros(L)
+        self.noise_std = np.zeros(M)
+        self.noise_seed = 0
+        self.u = np.zeros(P)
+        self.x = np.zeros(N)
+        self.y = np.zeros(M)
+        self.gamma_out = np.zeros(P)
+        self.noise = np.zeros(M)
+        self._rng_state = None
+        self.plant = None
+        self._rng = None
+
+        real_matrix(self, "A", "A", description="state matrix A of eq. (8)")
+        real_matrix(self, "B", "B", description="actuator matrix B of eq. (8)")
+        real_matrix(self, "C", "C", description="output matrix C of eq. (8)")
+        real_matrix(self, "D", "D", description="disturbance distribution matrix D of eq. (8)")
+        _elementwise(self, "x0", "x0", causality="parameter", units=STATE_UNITS,
+                     descriptions=[f"initial {d}" for d in STATE_DESC])
+        real_vector(self, "fault_gamma", "fault_gamma", causality="parameter", unit="1",
+                    description=[f"final loss of effectiveness of actuator {i + 1}, in [0, 1) "
+                                 "(0 = healthy, 0.7 = 70 % loss)" for i in range(P)])
+        real_vector(self, "fault_onset", "fault_onset", causality="parameter", unit="s",
+                    description=[f"onset time of the fault of actuator {i + 1}" for i in range(P)])
+        real_vector(self, "fault_ramp", "fault_ramp", causality="parameter", unit="s",
+                    description=[f"ramp duration of the fault of actuator {i + 1} (0 = abrupt, > 0 = "
+                                 "incipient, linear from 0 to fault_gamma)" for i in range(P)])
+        boolean(self, "dist_enabled", causality="parameter",
+                description="whether the disturbance d = dist_gain x + dist_bias acts from dist_onset")
+        real(self, "dist_onset", causality="parameter", unit="s", description="disturbance onset time")
+        real_matrix(self, "dist_gain", "dist_gain",
+                    description="disturbance state gain, d = dist_gain x + dist_bias (eq. 29)")
+        real_vector(self, "dist_bias", "dist_bias", causality="parameter",
+                    description="constant part of the disturbance d")
+        _elementwise(self, "noise_std", "noise_std", causality="parameter", units=OUTPUT_UNITS,
+                     descriptions=[f"standard deviation of the white measurement noise on y[{i + 1}] "
+                                   "(0 = none)" for i in range(M)])
+        integer(self, "noise_seed", causality="parameter",
+                description="seed of the measurement-noise generator (numpy default_rng), >= 0")
+        real_vector(self, "u", "u", causality="input", description=list(INPUT_DESC))
+        _elementwise(self, "y", "y", causality="output", units=OUTPUT_UNITS, descriptions=OUTPUT_DESC,
+                     depends_on=())
+        _elementwise(self, "x", "x", causality="output", units=STATE_UNITS,
+                     descriptions=[f"true {d} (no noise)" for d in STATE_DESC], depends_on=())
+        real_vector(self, "gamma", "gamma_out", causality="output", unit="1", depends_on=(),
+                    description=[f"true loss of effectiveness of actuator {i + 1} at the current time"
+                                 for i in range(P)])
+
+    # ------------------------------------------------------------ configuration
+    def _check_finite(self) -> None:
+        for v in self.vars.values():
+            if v.causality.name == "parameter" and isinstance(v.getter(), float):
+                val = v.getter()
+                self.require(bool(np.isfinite(val)), f"parameter {v.name} = {val} is not finite")
+
+    def exit_initialization_mode(self):
+        self._check_finite()
+        try:
+            system = LTISystem(self.A.copy(), self.B.copy(), self.C.copy(), self.D.copy())
+        except ModelError as exc:
+            raise self.config_error(f"plant matrices A, B, C, D: {exc}") from None
+        faults = []
+        for i in range(P):
+            g, o, r = float(self.fault_gamma[i]), float(self.fault_onset[i]), float(self.fault_ramp[i])
+            self.require(0.0 <= g < 1.0, f"fault_gamma[{i + 1}] = {g} must be in [0, 1)")
+            self.require(r >= 0.0, f"fault_ramp[{i + 1}] = {r} must be >= 0")
+            if g == 0.0:
+                continue  # a healthy actuator: no fault object (no step split at its onset)
+            try:
+                faults.append(ActuatorFault(actuator=i, magnitude=g, onset=o, ramp=r))
+            except ModelError as exc:
+                raise self.config_error(f"fault_gamma[{i + 1}], fault_onset[{i + 1}], "
+                                        f"fault_ramp[{i + 1}]: {exc}") from None
+        for i in range(M):
+            sd = float(self.noise_std[i])
+            self.require(sd >= 0.0, f"noise_std[{i + 1}] = {sd} must be finite and >= 0")
+        self.require(int(self.noise_seed) >= 0, f"noise_seed = {self.noise_seed} must be >= 0")
+        dist = None
+        if self.dist_enabled:
+            try:
+                dist = Disturbance(gain=self.dist_gain.copy(), bias=self.dist_bias.copy(),
+                                   onset=float(self.dist_onset))
+            except ModelError as exc:
+                raise self.config_error(f"dist_gain, dist_bias, dist_onset: {exc}") from None
+        try:
+            cfg = PlantConfig(system, faults=tuple(faults), disturbance=dist, noise_std=self.noise_std.copy(),
+                              seed=int(self.noise_seed), x0=self.x0.copy())
+        except ModelError as exc:
+            raise self.config_error(f"plant configuration: {exc}") from None
+        self.plant = DiscretePlant(cfg)
+        self._rng = self.plant.noise_rng()
+        self.x = cfg.x0.copy()
+        self._sample(self._t0)
+
+    def setup_experiment(self, start_time, stop_time, tolerance):
+        self._t0 = float(start_time)
+
+    _t0 = 0.0
+
+    def _sample(self, t: float) -> None:
+        """Outputs at communication point ``t``: one new noise sample."""
+        self.noise = self.plant.draw_noise(self._rng)
+        self.y = self.plant.output(self.x, self.noise)
+        self.gamma_out = self.plant.gamma(t)
+        self._rng_state = self._rng.bit_generator.state
+
+    # ------------------------------------------------------------------ stepping
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        self.x = self.plant.step(self.x, self.u.copy(), current_time, step_size)
+        self._sample(current_time + step_size)
+        return True
+
+    # ---------------------------------------------------------------- FMU state
+    def _set_fmu_state(self, state):
+        super()._set_fmu_state(state)
+        if self._rng is not None and self._rng_state is not None:
+            self._rng.bit_generator.state = self._rng_state
