@@ -204,8 +204,7 @@ class UioBank(FtcSlave):
         try:
             self.diag = Diagnoser(system, cfg)
         except UIOExistenceError as exc:
-            raise self.config_error(f"UIO existence condition '{exc.condition}' fails "
-                                    f"(check A, B, C, D): {exc}") from None
+            raise self.config_error(f"{exc} (observer design from parameters A, B, C, D)") from None
         except ModelError as exc:
             raise self.config_error(f"observer design: {exc}") from None
         self.dstate = self.diag.initial_state()
