@@ -1,0 +1,128 @@
+"""The paper's case study end to end, run as a user would (``ftcfmu run`` in a subprocess).
+
+The independent check: a monolithic closed loop written here from the
+paper's numbers with scipy's ``solve_ivp`` (no FMU, no master, no
+``components`` import) and the same sampled-data semantics (u held over each
+step of h = 1 ms).  It uses the true state where the co-simulation uses the
+UIO's xhat, and the true Gamma after the co-simulation's activation instant
+where the co-simulation uses gamma_hat; both differences are below 1e-8 in
+the co-simulation (xhat - x is O(h^3) disturbance leakage, gamma_hat is exact
+one sample after the fault), so the trajectories must agree to 1e-6 (solve_ivp
+rtol 1e-10 over 7000 steps, plus those differences amplified by the loop).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+ROOT = Path(__file__).resolve().parents[2]
+FTCFMU = [sys.executable, "-m", "orchestration.cli"]
+
+# Section 4, retyped from the paper.
+A = np.array([[-0.0366, 0.0271, 0.0188, -0.4555], [0.0482, -1.01, 0.0024, -4.0208],
+              [0.1002, 0.3681, -0.7070, 1.42], [0, 0, 1, 0]])
+B = np.array([[0.4422, 0.1716], [3.5446, -7.5922], [-5.52, 4.49], [0, 0]])
+KN = np.array([[7.5417, 0.5117, -1.8532, -7.5164], [4.4390, 0.3060, -0.9332, -3.7883]])
+E = np.array([0.5, 1.0])
+
+
+def _cli(*args, cwd):
+    return subprocess.run(FTCFMU + list(args), cwd=cwd, capture_output=True, text=True, timeout=900,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+def _read(path: Path) -> dict[str, np.ndarray]:
+    with open(path) as f:
+        rows = list(csv.reader(f))
+    data = np.array(rows[1:], dtype=float)
+    return {name: data[:, i] for i, name in enumerate(rows[0])}
+
+
+@pytest.fixture(scope="module")
+def case(tmp_path_factory):
+    work = tmp_path_factory.mktemp("case")
+    p = _cli("run", "--out", str(work / "out"), "--fmu-dir", str(work / "fmus"), cwd=work)
+    assert p.returncode == 0, p.stderr
+    return work / "out", p.stdout
+
+
+def reference(fault: bool, disturbance: bool, t_switch: float | None, stop=7.0, h=1e-3):
+    """Monolithic sampled-data closed loop: x' = A x + B (I - Gamma(t)) u + e3 d(t)."""
+    x = np.zeros(4)
+    out = [x]
+    for k in range(int(round(stop / h))):
+        t = k * h
+        K = KN / (1 - np.array([0.0, 0.7]))[:, None] if t_switch is not None and t >= t_switch - 1e-12 else KN
+        u = (E if K is KN else E / (1 - np.array([0.0, 0.7]))) - K @ x
+
+        def f(tt, xx):
+            g = np.array([0.0, 0.7 if fault and tt >= 2.0 else 0.0])
+            d = 0.5 * xx[1] + 0.2 * xx[2] if disturbance and tt >= 1.0 else 0.0
+            return A @ xx + B @ ((1 - g) * u) + np.array([0, 0, d, 0])
+        x = solve_ivp(f, (t, t + h), x, method="DOP853", rtol=1e-10, atol=1e-12).y[:, -1]
+        out.append(x)
+    return np.array(out)
+
+
+def _x(res):
+    return np.column_stack([res[f"plant.x[{i}]"] for i in range(1, 5)])
+
+
+def test_files_written(case):
+    out, stdout = case
+    for name in ["nominal.csv", "disturbed.csv", "faulty.csv", "accommodated.csv", "summary.json", "system.toml",
+                 "fig3_nominal.png", "fig4_faulty.png", "fig5_residuals.png", "fig6_gamma.png",
+                 "fig7_estimation_error.png", "fig8_accommodation.png"]:
+        assert (out / name).stat().st_size > 0, name
+    assert (out / "fig5_residuals.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    res = _read(out / "accommodated.csv")
+    assert list(res)[0] == "time" and len(res["time"]) == 7001
+    np.testing.assert_array_equal(res["time"], np.arange(7001) * 1e-3)
+    assert "detection_time_s" in stdout and "tracking_error_final" in stdout
+
+
+def test_summary_meets_targets(case):
+    s = json.loads((case[0] / "summary.json").read_text())
+    assert 0 <= s["detection_delay_s"] <= 0.020
+    assert s["isolated_actuator"] == 2
+    assert s["max_residual_healthy"] < 1e-9
+    assert abs(s["gamma_hat_final"][1] - 0.7) <= 0.007 and s["gamma_hat_final"][0] == 0.0
+    assert s["gamma_settling_after_fault_s"] <= 0.5
+    assert s["activation_time_s"] - 2.0 <= 1.0
+    assert s["activation_time_oracle_s"] >= s["detection_time_s"]
+    assert s["tracking_error_final"] < 1e-2 < s["tracking_error_final_unaccommodated"]
+    assert s["settings"]["stop"] == 7.0 and s["settings"]["actuators"] == [2]
+
+
+@pytest.mark.parametrize("variant, fault, dist", [("nominal", False, False), ("disturbed", False, True),
+                                                  ("faulty", True, True), ("accommodated", True, True)])
+def test_cosimulation_matches_independent_reference(case, variant, fault, dist):
+    res = _read(case[0] / f"{variant}.csv")
+    t_sw = None
+    if variant == "accommodated":
+        t_sw = float(res["ctrl.activation_time"][-1]) + 1e-3  # new gains apply from the next sample
+    ref = reference(fault, dist, t_sw)
+    np.testing.assert_allclose(_x(res), ref, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--magnitude", "1.0"], "must be in [0, 1)"),
+    (["--step", "0"], "step = 0.0 must be > 0"),
+    (["--stop", "0"], "must be > start"),
+    (["--actuator", "3"], "unknown actuator 3"),
+    (["--estimator", "magic"], "estimator 'magic'"),
+])
+def test_bad_values_fail_before_any_fmu_runs(tmp_path, args, message):
+    p = _cli("run", "--out", str(tmp_path / "out"), "--fmu-dir", str(tmp_path / "fmus"), *args, cwd=tmp_path)
+    assert p.returncode != 0
+    lines = [ln for ln in p.stderr.strip().splitlines() if ln]
+    assert len(lines) == 1 and message in lines[0], p.stderr
+    assert not (tmp_path / "fmus").exists() and not (tmp_path / "out").exists()
