@@ -1,0 +1,219 @@
+"""PIM accommodation (eq. 3-5, 25-28), activation test and accommodator."""
+import numpy as np
+import pytest
+
+from components.lti import ModelError, vtol_system
+from components.pim import (PAPER_E, PAPER_KN, Accommodator, Activation, ActivationConfig, PimDesign,
+                            ReferenceModel, nominal_gains, paper_reference_model, reconfigure)
+
+EQ27_EIGS = np.array([-0.8278, -1.0105 + 1.5147j, -1.0105 - 1.5147j, -2.5513])
+
+
+def test_nominal_gains_recover_K():
+    s = vtol_system()
+    rng = np.random.default_rng(4)
+    Kn = rng.standard_normal((s.p, s.n))
+    Gn = rng.standard_normal((s.p, 3))
+    K, G = nominal_gains(s, ReferenceModel(s.A - s.B @ Kn, s.B @ Gn))
+    np.testing.assert_allclose(K, Kn, atol=1e-12)
+    np.testing.assert_allclose(G, Gn, atol=1e-12)
+
+
+def test_paper_design_is_eq28():
+    s = vtol_system()
+    d = PimDesign(s, paper_reference_model(s), PAPER_E)
+    np.testing.assert_allclose(d.Kn, PAPER_KN, atol=1e-12)
+    np.testing.assert_allclose(d.Gn, np.eye(2), atol=1e-12)
+    np.testing.assert_allclose(d.Gn @ d.e, [0.5, 1.0], atol=1e-12)
+    x = np.array([0.1, -0.2, 0.3, 0.05])
+    np.testing.assert_allclose(d.control(d.Kn, d.Gn, x), PAPER_E - PAPER_KN @ x, atol=1e-14)
+
+
+def test_eq28_eigenvalues_differ_from_eq27():
+    s = vtol_system()
+    eig = np.sort(np.linalg.eigvals(s.A - s.B @ PAPER_KN))
+    assert np.all(np.abs(eig.imag) < 1e-9)
+    np.testing.assert_allclose(np.sort(eig.real), [-6.80, -2.57, -1.08, -0.93], atol=0.005)
+    # eq. 27 lists a complex pair and -0.8278: A - B K_n (eq. 28) is all real and has
+    # neither; only -2.5513 is near one of ours (-2.566)
+    dist = np.abs(EQ27_EIGS[:, None] - eig[None, :]).min(axis=1)
+    assert dist[1] > 1.0 and dist[2] > 1.0 and dist[0] > 0.1
+    assert np.abs(np.sort(EQ27_EIGS.real) - np.sort(eig.real)).max() > 1.0
+
+
+@pytest.mark.parametrize("gamma", [[0.0, 0.7], [0.7, 0.0], [0.3, 0.5], [0.0, 0.0]])
+def test_reconfigure_matches_reference(gamma):
+    s = vtol_system()
+    ref = paper_reference_model(s)
+    rec = reconfigure(s, ref, gamma)
+    I_G = np.diag(1.0 - np.asarray(gamma))
+    np.testing.assert_allclose(rec.K, np.linalg.inv(I_G) @ PAPER_KN, atol=1e-12)
+    np.testing.assert_allclose(rec.G, np.linalg.inv(I_G), atol=1e-12)
+    np.testing.assert_allclose(s.A - s.B @ I_G @ rec.K, ref.M, atol=1e-12)
+    assert rec.status == "ok" and rec.stable
+    np.testing.assert_allclose(np.sort_complex(rec.eigenvalues), np.sort_complex(np.linalg.eigvals(ref.M)),
+                               atol=1e-9)
+
+
+def test_unstable_reconfiguration_refused():
+    s = vtol_system()
+    ref = ReferenceModel(np.diag([0.5, -1.0, -2.0, -3.0]), s.B)  # unstable reference model
+    rec = reconfigure(s, ref, [0.0, 0.7])
+    assert not rec.stable and rec.status != "ok"
+    assert "unstable" in rec.status and "max Re(eig)" in rec.status
+    assert rec.eigenvalues.real.max() > 0
+    assert f"{rec.eigenvalues.real.max():.4g}" in rec.status
+
+
+def test_unmatchable_reference_reports_achieved_eigenvalues():
+    """A reference model outside range(B) is matched in the least-squares sense only: the
+    eigenvalues reported are those of A - B(I - Gamma)K_r, not of M."""
+    s = vtol_system()
+    M = np.diag([-1.0, -2.0, -3.0, -4.0])
+    rec = reconfigure(s, ReferenceModel(M, s.B), [0.0, 0.5])
+    Acl = s.A - s.B @ np.diag([1.0, 0.5]) @ rec.K
+    assert np.abs(Acl - M).max() > 0.1
+    np.testing.assert_allclose(np.sort_complex(rec.eigenvalues), np.sort_complex(np.linalg.eigvals(Acl)),
+                               atol=1e-9)
+    assert rec.stable == bool(np.all(rec.eigenvalues.real < 0))
+    assert (rec.status == "ok") == rec.stable
+
+
+@pytest.mark.parametrize("gamma", [[0.0, 1.0], [-0.1, 0.2], [1.5, 0.0]])
+def test_gamma_outside_range_refused(gamma):
+    s = vtol_system()
+    rec = reconfigure(s, paper_reference_model(s), gamma)
+    assert not rec.stable and "outside [0, 1)" in rec.status
+    assert np.all(np.isnan(rec.K))
+
+
+def test_gamma_shape_error():
+    s = vtol_system()
+    with pytest.raises(ModelError, match="gamma must be 2"):
+        reconfigure(s, paper_reference_model(s), [0.1])
+
+
+# ------------------------------------------------------------------ activation
+H = 1e-3
+ISO2 = np.array([0.0, 1.0])
+NONE = np.zeros(2)
+
+
+def _feed(act, st, seq, gamma_true=None):
+    """Feed (isolated, gamma_hat) pairs; return the index of the first active state."""
+    first = None
+    for k, (iso, g) in enumerate(seq):
+        st = act.step(st, k * H, iso, g, gamma_true)
+        if st[0] and first is None:
+            first = k
+    return st, first
+
+
+def test_settled_fires_after_full_window_only():
+    act = Activation(ActivationConfig(test="settled", window=0.005, delta_settle=1e-3), 2, H)
+    assert act.nwin == 5
+    g = np.array([0.0, 0.7])
+    st = act.initial_state()
+    # constant gamma but nothing isolated: never fires, however long
+    st, first = _feed(act, st, [(NONE, g)] * 50)
+    assert first is None and not st[0]
+    # isolation from now on: fires on the 5th sample (window full), not before
+    st, first = _feed(act, st, [(ISO2, g)] * 10)
+    assert first == 4
+    assert st[1] == pytest.approx(4 * H)
+
+
+def test_settled_needs_small_spread():
+    act = Activation(ActivationConfig(test="settled", window=0.005, delta_settle=1e-3), 2, H)
+    wobble = [(ISO2, np.array([0.0, 0.7 + 0.002 * (-1) ** k])) for k in range(40)]
+    st, first = _feed(act, act.initial_state(), wobble)
+    assert first is None
+    # spread just below delta_settle: fires once the window holds only such samples
+    calm = [(ISO2, np.array([0.0, 0.7 + 0.0004 * (-1) ** k])) for k in range(10)]
+    st, first = _feed(act, st, calm)
+    assert first == 4  # the 5 most recent samples are all calm at k = 4
+
+
+def test_settled_needs_gamma_min():
+    act = Activation(ActivationConfig(test="settled", window=0.005, gamma_min=0.01), 2, H)
+    st, first = _feed(act, act.initial_state(), [(ISO2, np.array([0.0, 0.005]))] * 20)
+    assert first is None
+
+
+def test_settled_window_restarts_when_isolation_lost():
+    act = Activation(ActivationConfig(test="settled", window=0.005), 2, H)
+    g = np.array([0.0, 0.7])
+    seq = [(ISO2, g)] * 4 + [(NONE, g)] + [(ISO2, g)] * 4
+    st, first = _feed(act, act.initial_state(), seq)
+    assert first is None
+    st, first = _feed(act, st, [(ISO2, g)])
+    assert st[0]
+
+
+def test_oracle():
+    act = Activation(ActivationConfig(test="oracle", delta_th=1e-3), 2, H)
+    st = act.initial_state()
+    # before isolation the true gamma is not needed
+    st = act.step(st, 0.0, NONE, np.zeros(2), None)
+    with pytest.raises(ModelError, match="true gamma"):
+        act.step(st, H, ISO2, np.array([0.0, 0.5]), None)
+    truth = np.array([0.0, 0.7])
+    st, first = _feed(act, act.initial_state(),
+                      [(ISO2, np.array([0.0, 0.7 - e])) for e in (0.1, 0.01, 0.0015, 0.0009, 0.0)], truth)
+    assert first == 3  # first |gamma - gamma_hat| <= delta_th
+
+
+def test_never_and_latch():
+    never = Activation(ActivationConfig(test="never"), 2, H)
+    st, first = _feed(never, never.initial_state(), [(ISO2, np.array([0.0, 0.7]))] * 100)
+    assert first is None and np.isnan(st[1])
+    imm = Activation(ActivationConfig(test="immediate"), 2, H)
+    st, first = _feed(imm, imm.initial_state(), [(NONE, NONE)] * 3 + [(ISO2, np.array([0.0, 0.1]))])
+    assert first == 3
+    t_act = st[1]
+    st, _ = _feed(imm, st, [(NONE, NONE), (ISO2, np.array([0.0, 0.9]))] * 5)
+    assert st[0] and st[1] == t_act  # latched, activation time unchanged
+
+
+def test_activation_config_errors():
+    with pytest.raises(ModelError, match="activation test"):
+        ActivationConfig(test="sometimes")
+    with pytest.raises(ModelError, match="window"):
+        ActivationConfig(window=-1.0)
+
+
+# ---------------------------------------------------------------- accommodator
+def test_accommodator_gains():
+    s = vtol_system()
+    ref = paper_reference_model(s)
+    acc = Accommodator(PimDesign(s, ref, PAPER_E), ActivationConfig(test="settled", window=0.005), H)
+    st = acc.initial_state()
+    K, G = acc.gains(st)
+    np.testing.assert_allclose(K, PAPER_KN, atol=1e-12)
+    gh = np.array([0.3, 0.65])  # gamma1 not isolated: must be ignored
+    for k in range(4):
+        st = acc.step(st, k * H, gh, ISO2)
+        assert not acc.active(st)
+        np.testing.assert_allclose(acc.gains(st)[0], PAPER_KN, atol=1e-12)
+    st = acc.step(st, 4 * H, gh, ISO2)
+    assert acc.active(st) and acc.activation_time(st) == pytest.approx(4 * H)
+    want = reconfigure(s, ref, [0.0, 0.65])
+    K, G = acc.gains(st)
+    np.testing.assert_allclose(K, want.K, atol=1e-12)
+    np.testing.assert_allclose(G, want.G, atol=1e-12)
+    x = np.array([0.1, 0.2, -0.1, 0.0])
+    np.testing.assert_allclose(acc.control(st, x), want.G @ PAPER_E - want.K @ x, atol=1e-12)
+    # on line: gains follow the latest gamma_hat
+    st = acc.step(st, 5 * H, np.array([0.0, 0.7]), ISO2)
+    np.testing.assert_allclose(acc.gains(st)[0], reconfigure(s, ref, [0.0, 0.7]).K, atol=1e-12)
+    assert acc.refusals(st) == 0
+
+
+def test_accommodator_keeps_gains_on_refusal():
+    s = vtol_system()
+    ref = ReferenceModel(np.diag([0.5, -1.0, -2.0, -3.0]), s.B)
+    acc = Accommodator(PimDesign(s, ref, PAPER_E), ActivationConfig(test="immediate"), H)
+    st0 = acc.initial_state()
+    st = acc.step(st0, 0.0, np.array([0.0, 0.7]), ISO2)
+    assert acc.active(st) and acc.refusals(st) == 1
+    np.testing.assert_array_equal(acc.gains(st)[0], acc.gains(st0)[0])
