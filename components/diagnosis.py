@@ -18,9 +18,14 @@ input ``u_k`` applied over ``[t_k, t_k + h)``:
   - ``'ydot'``: the continuous eq. (22) with a measured derivative ``ydot``.
 
 * the loss-of-effectiveness estimate (eq. 24 corrected): ``gamma_i = -f_i /
-  u_i`` as a least-squares ratio over an exponentially weighted window that
-  restarts at detection, ``-S(f u) / S(u u)`` (tau_gamma = 0 gives the
-  instantaneous ratio), held when ``S(u u)`` is below ``u_min**2``, clipped to
+  u_i`` as an instrumental-variable least-squares ratio over an
+  exponentially weighted window that restarts at detection, ``-S(f z) / S(u
+  z)``, with the instrument ``z = u_{k-2}`` for the 'discrete' estimator
+  (``z = u`` otherwise).  Plain least squares ``-S(f u) / S(u u)`` is biased
+  under measurement noise because ``u_{k-1} = G e - K xhat_{k-1}`` and
+  ``fhat_{k-1}`` share the noise of ``y_{k-1}`` (measured: 1.5 % bias at
+  std 1e-3); the lagged instrument does not.  Held when the window mean of
+  ``u z`` is below ``u_min**2`` (a small or sign-changing input), clipped to
   ``[0, gamma_max]`` and reported for isolated actuators only.
 
 All state lives in one flat vector (:meth:`Diagnoser.initial_state`), so that
@@ -145,7 +150,7 @@ class Diagnoser:
         s = self.system
         sizes = [("w_bank", sum(b.order for b in self.bank)), ("w_full", self.full.order),
                  ("norm_f", s.p), ("above", s.p), ("alarm", s.p), ("t_det", 1), ("k", 1),
-                 ("w_prev", self.full.order), ("x2_prev", self.full.q), ("u_prev", s.p), ("have_prev", 1),
+                 ("w_prev", self.full.order), ("x2_prev", self.full.q), ("u_prev", s.p), ("u_prev2", s.p), ("have_prev", 1),
                  ("S_fu", s.p), ("S_uu", s.p), ("S_w", s.p), ("fhat", s.p), ("gamma", s.p)]
         if self.config.method in ("filtered", "ydot"):
             sizes += [("w_c", self.full_c.order), ("y_f", s.m), ("w_f", self.full_c.order), ("u_f", s.p)]
@@ -215,8 +220,10 @@ class Diagnoser:
         # --- fault estimate (eq. 22)
         wf = V("w_full")
         x2 = self.full.U1 @ (y - s.C @ self.full.N @ wf)
-        fhat, u_ref = None, None
+        fhat, u_ref, z = None, None, None
         if c.method == "discrete":
+            if V("have_prev")[0] >= 2:
+                z = V("u_prev2").copy()  # instrument: uncorrelated with the noise in fhat_{k-1}
             if V("have_prev")[0]:
                 r = self.full.order
                 Ab = self.full.Abar
@@ -225,8 +232,9 @@ class Diagnoser:
                 fhat = v[s.l:] - u_ref
             V("w_prev")[:] = wf
             V("x2_prev")[:] = x2
+            V("u_prev2")[:] = V("u_prev")
             V("u_prev")[:] = u
-            V("have_prev")[0] = 1.0
+            V("have_prev")[0] = min(V("have_prev")[0] + 1.0, 2.0)
         else:
             wc = V("w_c")
             if c.method == "ydot":
@@ -249,11 +257,12 @@ class Diagnoser:
         # --- gamma estimate (eq. 24 corrected, windowed least squares)
         if fhat is not None:
             V("fhat")[:] = fhat
+            z = u_ref if z is None else z
             if not np.isnan(V("t_det")[0]):
                 ag = self._alpha_g
                 Sfu, Suu = V("S_fu"), V("S_uu")
-                Sfu[:] = ag * Sfu + fhat * u_ref
-                Suu[:] = ag * Suu + u_ref * u_ref
+                Sfu[:] = ag * Sfu + fhat * z
+                Suu[:] = ag * Suu + u_ref * z
                 W = V("S_w")
                 W[:] = ag * W + 1.0
                 ok = Suu > W * c.u_min ** 2  # mean of u^2 over the window

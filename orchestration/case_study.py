@@ -329,17 +329,28 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--estimator", default=d.estimator, help="fault estimator: discrete | filtered")
     ap.add_argument("--activation", default=d.activation, help="settled | oracle | immediate | never")
     ap.add_argument("--delta-th", type=float, default=d.delta_th, help="oracle threshold on |gamma - gamma_hat|")
-    ap.add_argument("--delta-settle", type=float, default=d.delta_settle, help="settled test: max spread of gamma_hat")
+    ap.add_argument("--delta-settle", type=float, default=None,
+                    help="settled test: max spread of gamma_hat (default 1e-3; 0.02 with noise)")
     ap.add_argument("--window", type=float, default=d.window, help="settled test: window (s)")
     ap.add_argument("--threshold", type=float, default=None, help="residual threshold (default: 1e-6, or calibrated with noise)")
     ap.add_argument("--hold-time", type=float, default=d.hold_time, help="residual must stay above threshold this long (s)")
-    ap.add_argument("--residual-tau", type=float, default=d.residual_tau, help="residual low-pass time constant (s)")
-    ap.add_argument("--tau-gamma", type=float, default=d.tau_gamma, help="gamma least-squares window time constant (s)")
+    ap.add_argument("--residual-tau", type=float, default=None,
+                    help="residual low-pass time constant (s) (default 0; 0.01 with noise)")
+    ap.add_argument("--tau-gamma", type=float, default=None,
+                    help="gamma least-squares window time constant (s) (default 0.1; 0.2 with noise)")
     ap.add_argument("--algorithm", default=d.algorithm, choices=("gauss-seidel", "jacobi"))
     return ap
 
 
+NOISY_DEFAULTS = {"residual_tau": 0.01, "tau_gamma": 0.2, "delta_settle": 0.02}
+
+
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """Options to a Scenario; with noise, unset filter options take :data:`NOISY_DEFAULTS`."""
+    d = Scenario()
+    for k, v in NOISY_DEFAULTS.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v if args.noise_std > 0 else getattr(d, k))
     acts = tuple(args.actuator or (2,))
     mags = tuple(args.magnitude or (0.7,))
     return Scenario(actuators=acts, magnitude=mags, onset=args.onset, ramp=args.ramp,
