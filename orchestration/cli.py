@@ -120,5 +120,21 @@ def _guarded(argv: Sequence[str] | None) -> int:
         return 2
 
 
+def entry() -> None:  # pragma: no cover - console script
+    """Console entry point: run :func:`main` and leave without interpreter teardown.
+
+    pythonfmu 0.7.0's embedded-interpreter FMUs can corrupt the heap while the
+    interpreter finalises after they were freed ("corrupted double-linked list",
+    seen once in ~10 runs); everything is written and flushed before this, so
+    we skip the teardown with ``os._exit`` to keep the exit status honest.
+    """
+    import os
+
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()
