@@ -255,6 +255,12 @@ def _stage(script: Path, stage: Path, core_package: Path, core_name: str) -> tup
     for d in [pkg_dir, *[p for p in pkg_dir.rglob("*") if p.is_dir()]]:
         (d / "__init__.py").touch(exist_ok=True)
     (pkg_dir / "fmi_support.py").write_text(SUPPORT_FILE.read_text())
+    # Import every module of the vendored package when it is first imported: an
+    # importer may delete the FMU's unpacked folder after use (fmpy.simulate_fmu
+    # does), and another FMU sharing this package must not then need a file.
+    mods = sorted(q.stem for q in pkg_dir.glob("*.py") if q.stem != "__init__")
+    init = pkg_dir / "__init__.py"
+    init.write_text(init.read_text() + "\nfrom . import " + ", ".join(mods) + "  # noqa: F401  (eager)\n")
     staged = stage / f"{script.stem}_{full_hash[:8]}.py"
     staged.write_text(rewrite_imports(script.read_text(), core_name=core_name,
                                       vendored=vendored, filename=str(script)))

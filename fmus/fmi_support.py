@@ -260,14 +260,16 @@ def _backing_array(slave: Fmi2Slave, attr: str, ndim: int, name: str) -> np.ndar
 def real_vector(
     slave: Fmi2Slave,
     name: str,
-    attr: str,
+    attr: str | None,
     *,
     causality: str | Fmi2Causality,
     variability: str | Fmi2Variability | None = None,
     initial: str | Fmi2Initial | None = None,
-    unit: str | None = None,
+    unit: str | Sequence[str | None] | None = None,
     description: str | Sequence[str] | None = None,
     depends_on: Iterable[str] | None = None,
+    getter: Callable[[int], float] | None = None,
+    size: int | None = None,
 ) -> list[Real]:
     """Declare ``name[1] .. name[n]`` backed by the 1-D array ``slave.<attr>``.
 
@@ -277,27 +279,42 @@ def real_vector(
 
     Parameters
     ----------
+    unit : str or sequence of str, optional
+        One unit for all elements or one per element (None = no unit).
     description : str or sequence of str, optional
         One string (suffixed by ``[i]``) or one per element.
     depends_on : iterable of str, optional
         Outputs only, applied to every element (see :func:`real`).
+    getter : callable, optional
+        For an output computed on demand: ``getter(k)`` gives element k
+        (0-based); then ``attr`` is None, ``size`` gives the length and
+        nothing is stored as state.
 
     Returns
     -------
     list of pythonfmu.variables.Real
     """
-    n = _backing_array(slave, attr, 1, name).shape[0]
+    if getter is None:
+        n = _backing_array(slave, attr, 1, name).shape[0]
+    elif size is None:
+        raise TypeError(f"variable {name!r}: a vector with a getter needs size=")
+    else:
+        n = size
     is_output = _enum(_CAUSALITY, causality, "causality", name) == Fmi2Causality.output
     deps = None if depends_on is None else list(depends_on)
     out = []
     for k in range(n):
-        getter = (lambda k=k: getattr(slave, attr)[k])
-        setter = None if is_output else (lambda v, k=k: getattr(slave, attr).__setitem__(k, v))
-        registry_of(slave)["array_backed"].append(f"{name}[{k + 1}]")
+        if getter is None:
+            get = (lambda k=k: getattr(slave, attr)[k])
+            setter = None if is_output else (lambda v, k=k: getattr(slave, attr).__setitem__(k, v))
+            registry_of(slave)["array_backed"].append(f"{name}[{k + 1}]")
+        else:
+            get, setter = (lambda k=k: getter(k)), None
+        unit_k = unit if unit is None or isinstance(unit, str) else unit[k]
         out.append(real(slave, f"{name}[{k + 1}]", causality=causality, variability=variability,
-                        initial=initial, unit=unit,
+                        initial=initial, unit=unit_k,
                         description=_element_description(description, k, str(k + 1)),
-                        getter=getter, setter=setter, depends_on=deps))
+                        getter=get, setter=setter, depends_on=deps))
     return out
 
 

@@ -18,7 +18,6 @@ from components.pim import (ACTIVATION_TESTS, PAPER_E, PAPER_KN, Accommodator, A
 # Every FMU vendors the same core under the same name: import all of it now, so that an FMU
 # loaded later in this interpreter never needs a module from an extraction dir the importer
 # may have deleted since (fmpy.simulate_fmu removes it).
-from components import closed_loop as _core_all  # noqa: F401
 from fmus.fmi_support import FtcSlave, integer, real, real_matrix, real_vector, registry_of
 
 _VTOL = vtol_system()
@@ -27,21 +26,6 @@ Q = P  # reference inputs e (N = B by default)
 
 STATE_UNITS = ("m/s", "m/s", "rad/s", "rad")
 STATE_DESC = ("horizontal velocity", "vertical velocity", "pitch rate", "pitch angle")
-
-
-def _elementwise(slave, name, attr, *, causality, units, descriptions, depends_on=None, getter=None):
-    """``name[1..n]``, one unit and description per element (see ftcfmu_uio_bank)."""
-    arr = getattr(slave, attr)
-    reg = registry_of(slave)
-    if getter is None and attr not in reg["backing"]:
-        reg["backing"].append(attr)
-    out = causality == "output"
-    for k in range(arr.shape[0]):
-        reg["array_backed"].append(f"{name}[{k + 1}]")
-        g = (lambda k=k: getter(k)) if getter is not None else (lambda k=k: float(getattr(slave, attr)[k]))
-        real(slave, f"{name}[{k + 1}]", causality=causality, unit=units[k], description=descriptions[k],
-             getter=g, setter=None if out else (lambda v, k=k: getattr(slave, attr).__setitem__(k, v)),
-             depends_on=depends_on)
 
 
 class PimController(FtcSlave):
@@ -72,7 +56,6 @@ class PimController(FtcSlave):
         self.gamma_hat = np.zeros(P)
         self.alarm = np.zeros(P)
         self.gamma_true = np.zeros(P)
-        self._u_len = np.zeros(P)
         self.cstate = None
         self.ctrl = None
 
@@ -101,8 +84,8 @@ class PimController(FtcSlave):
         real(self, "h", causality="parameter", unit="s",
              description="sampling period (the activation window counts samples of h); every "
                          "communication step must equal it")
-        _elementwise(self, "x_hat", "x_hat", causality="input", units=STATE_UNITS,
-                     descriptions=[f"estimated {d}" for d in STATE_DESC])
+        real_vector(self, "x_hat", "x_hat", causality="input", unit=STATE_UNITS,
+                     description=[f"estimated {d}" for d in STATE_DESC])
         real_vector(self, "gamma_hat", "gamma_hat", causality="input", unit="1",
                     description=[f"loss-of-effectiveness estimate of actuator {i + 1}" for i in range(P)])
         real_vector(self, "alarm", "alarm", causality="input",
@@ -111,9 +94,9 @@ class PimController(FtcSlave):
                     description=[f"true loss of effectiveness of actuator {i + 1} (oracle test only)"
                                  for i in range(P)])
         xdeps = tuple(f"x_hat[{k + 1}]" for k in range(N))
-        _elementwise(self, "u", "_u_len", causality="output", units=(None,) * P, depends_on=xdeps,
-                     descriptions=[f"control of actuator {i + 1}, u = G e - K x_hat" for i in range(P)],
-                     getter=lambda k: float(self._control()[k]))
+        real_vector(self, "u", None, causality="output", depends_on=xdeps,
+                     description=[f"control of actuator {i + 1}, u = G e - K x_hat" for i in range(P)],
+                     getter=lambda k: float(self._control()[k]), size=P)
         real(self, "mode", causality="output", variability="discrete", depends_on=(),
              getter=lambda: 0.0 if self.cstate is None else float(self.ctrl.active(self.cstate)),
              description="0 = nominal control, 1 = accommodating (reconfigured) control")

@@ -27,7 +27,6 @@ from pythonfmu.enums import Fmi2Status
 # Every FMU vendors the same core under the same name: import all of it now, so that an FMU
 # loaded later in this interpreter never needs a module from an extraction dir the importer
 # may have deleted since (fmpy.simulate_fmu removes it).
-from components import closed_loop as _core_all  # noqa: F401
 from fmus.fmi_support import FtcSlave, integer, real, real_matrix, real_vector, registry_of
 
 _VTOL = vtol_system()
@@ -39,25 +38,6 @@ OUTPUT_UNITS = ("m/s", "m/s", "rad/s", None)
 Y_DESC = ("measured horizontal velocity", "measured vertical velocity", "measured pitch rate",
           "measured x[2] + x[3] + x[4] (mixes m/s, rad/s and rad, so no unit)")
 ESTIMATORS = ("discrete", "filtered")
-
-
-def _elementwise(slave, name, attr, *, causality, units, descriptions, depends_on=None, getter=None):
-    """``name[1..n]``, one unit and description per element.
-
-    Backed by the 1-D array ``slave.<attr>``, or, for outputs computed on demand,
-    by ``getter(k)`` (then ``attr`` only gives the length and is not state).
-    """
-    arr = getattr(slave, attr)
-    reg = registry_of(slave)
-    if getter is None and attr not in reg["backing"]:
-        reg["backing"].append(attr)
-    out = causality == "output"
-    for k in range(arr.shape[0]):
-        reg["array_backed"].append(f"{name}[{k + 1}]")
-        g = (lambda k=k: getter(k)) if getter is not None else (lambda k=k: float(getattr(slave, attr)[k]))
-        real(slave, f"{name}[{k + 1}]", causality=causality, unit=units[k], description=descriptions[k],
-             getter=g, setter=None if out else (lambda v, k=k: getattr(slave, attr).__setitem__(k, v)),
-             depends_on=depends_on)
 
 
 class UioBank(FtcSlave):
@@ -93,7 +73,6 @@ class UioBank(FtcSlave):
         self.detection_time = -1.0
         self.f_hat = np.zeros(P)
         self.gamma_hat = np.zeros(P)
-        self._xhat_out = np.zeros(N)
         self.dstate = None
         self.diag = None
         self._cache_key = None
@@ -132,19 +111,19 @@ class UioBank(FtcSlave):
         integer(self, "disturbance_order", causality="parameter",
                 description="0: bank decouples a disturbance held over each step; 1: also its first-order "
                             "variation inside a step")
-        _elementwise(self, "y", "y", causality="input", units=OUTPUT_UNITS, descriptions=Y_DESC)
+        real_vector(self, "y", "y", causality="input", unit=OUTPUT_UNITS, description=Y_DESC)
         real_vector(self, "u", "u", causality="input",
                     description=[f"control of actuator {i + 1} applied over the coming step" for i in range(P)])
         ydeps = tuple(f"y[{k + 1}]" for k in range(M))
         for i in range(P):
-            _elementwise(self, f"r{i + 1}", "y", causality="output",
-                         units=OUTPUT_UNITS, depends_on=ydeps,
-                         descriptions=[f"residual y - C xhat_{i + 1} of bank observer UIO{i + 1}, "
+            real_vector(self, f"r{i + 1}", None, causality="output",
+                         unit=OUTPUT_UNITS, depends_on=ydeps,
+                         description=[f"residual y - C xhat_{i + 1} of bank observer UIO{i + 1}, "
                                        f"component {k + 1}" for k in range(M)],
-                         getter=lambda k, i=i: float(self._instant()[1][i, k]))
-        _elementwise(self, "x_hat", "_xhat_out", causality="output", units=STATE_UNITS, depends_on=ydeps,
-                     descriptions=[f"estimated {d} (eq. 21, full UIO)" for d in STATE_DESC],
-                     getter=lambda k: float(self._instant()[0][k]))
+                         getter=lambda k, i=i: float(self._instant()[1][i, k]), size=M)
+        real_vector(self, "x_hat", None, causality="output", unit=STATE_UNITS, depends_on=ydeps,
+                     description=[f"estimated {d} (eq. 21, full UIO)" for d in STATE_DESC],
+                     getter=lambda k: float(self._instant()[0][k]), size=N)
         real_vector(self, "r_norm", "r_norm", causality="output", depends_on=(),
                     description=[f"evaluated (filtered) residual norm of UIO{i + 1} at the last step"
                                  for i in range(P)])

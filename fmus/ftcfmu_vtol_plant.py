@@ -21,7 +21,6 @@ from components.plant import ActuatorFault, DiscretePlant, Disturbance, PlantCon
 # Every FMU vendors the same core under the same name: import all of it now, so that an FMU
 # loaded later in this interpreter never needs a module from an extraction dir the importer
 # may have deleted since (fmpy.simulate_fmu removes it).
-from components import closed_loop as _core_all  # noqa: F401
 from fmus.fmi_support import FtcSlave, boolean, integer, real, real_matrix, real_vector, registry_of
 
 _VTOL = vtol_system()
@@ -34,21 +33,6 @@ OUTPUT_DESC = ("measured horizontal velocity x[1] (+ noise)", "measured vertical
                "measured pitch rate x[3] (+ noise)",
                "measured x[2] + x[3] + x[4] (+ noise); mixes m/s, rad/s and rad, so no unit")
 INPUT_DESC = ("collective pitch command (actuator 1)", "longitudinal cyclic command (actuator 2)")
-
-
-def _elementwise(slave, name, attr, *, causality, units, descriptions, depends_on=None):
-    """``name[1..n]`` backed by 1-D ``slave.<attr>``, one unit and description per element."""
-    arr = getattr(slave, attr)
-    reg = registry_of(slave)
-    if attr not in reg["backing"]:
-        reg["backing"].append(attr)
-    out = causality == "output"
-    for k in range(arr.shape[0]):
-        reg["array_backed"].append(f"{name}[{k + 1}]")
-        real(slave, f"{name}[{k + 1}]", causality=causality, unit=units[k], description=descriptions[k],
-             getter=lambda k=k: float(getattr(slave, attr)[k]),
-             setter=None if out else (lambda v, k=k: getattr(slave, attr).__setitem__(k, v)),
-             depends_on=depends_on)
 
 
 class VtolPlant(FtcSlave):
@@ -86,8 +70,8 @@ class VtolPlant(FtcSlave):
         real_matrix(self, "B", "B", description="actuator matrix B of eq. (8)")
         real_matrix(self, "C", "C", description="output matrix C of eq. (8)")
         real_matrix(self, "D", "D", description="disturbance distribution matrix D of eq. (8)")
-        _elementwise(self, "x0", "x0", causality="parameter", units=STATE_UNITS,
-                     descriptions=[f"initial {d}" for d in STATE_DESC])
+        real_vector(self, "x0", "x0", causality="parameter", unit=STATE_UNITS,
+                     description=[f"initial {d}" for d in STATE_DESC])
         real_vector(self, "fault_gamma", "fault_gamma", causality="parameter", unit="1",
                     description=[f"final loss of effectiveness of actuator {i + 1}, in [0, 1) "
                                  "(0 = healthy, 0.7 = 70 % loss)" for i in range(P)])
@@ -103,16 +87,16 @@ class VtolPlant(FtcSlave):
                     description="disturbance state gain, d = dist_gain x + dist_bias (eq. 29)")
         real_vector(self, "dist_bias", "dist_bias", causality="parameter",
                     description="constant part of the disturbance d")
-        _elementwise(self, "noise_std", "noise_std", causality="parameter", units=OUTPUT_UNITS,
-                     descriptions=[f"standard deviation of the white measurement noise on y[{i + 1}] "
+        real_vector(self, "noise_std", "noise_std", causality="parameter", unit=OUTPUT_UNITS,
+                     description=[f"standard deviation of the white measurement noise on y[{i + 1}] "
                                    "(0 = none)" for i in range(M)])
         integer(self, "noise_seed", causality="parameter",
                 description="seed of the measurement-noise generator (numpy default_rng), >= 0")
         real_vector(self, "u", "u", causality="input", description=list(INPUT_DESC))
-        _elementwise(self, "y", "y", causality="output", units=OUTPUT_UNITS, descriptions=OUTPUT_DESC,
+        real_vector(self, "y", "y", causality="output", unit=OUTPUT_UNITS, description=OUTPUT_DESC,
                      depends_on=())
-        _elementwise(self, "x", "x", causality="output", units=STATE_UNITS,
-                     descriptions=[f"true {d} (no noise)" for d in STATE_DESC], depends_on=())
+        real_vector(self, "x", "x", causality="output", unit=STATE_UNITS,
+                     description=[f"true {d} (no noise)" for d in STATE_DESC], depends_on=())
         real_vector(self, "gamma", "gamma_out", causality="output", unit="1", depends_on=(),
                     description=[f"true loss of effectiveness of actuator {i + 1} at the current time"
                                  for i in range(P)])
