@@ -343,31 +343,29 @@ class Master:
     def _loop(self, ctx, vec, rec_idx, plan, t0, h, n):
         if self.system.experiment.algorithm != "jacobi":
             return self._loop_gs(ctx, vec, rec_idx, plan, t0, h, n)
+        return self._loop_jacobi(ctx, vec, rec_idx, plan, t0, h, n)
+
+    def _loop_jacobi(self, ctx, vec, rec_idx, plan, t0, h, n):
+        """Jacobi: set all inputs from the last outputs, step all, read all (rows 1..n)."""
         rows, writer, take = ctx.rows, ctx.writer, np.take
-        jacobi = True
-        order = range(len(plan)) if jacobi else self.checked.order
-        items = [(ctx.slaves[i].c, ctx.slaves[i].set_real, ctx.slaves[i].do_step, ctx.slaves[i].get_real,
-                  *plan[i], ctx.slaves[i]) for i in order]
+        items = [(s.c, s.set_real, s.do_step, s.get_real, *p, s) for s, p in zip(ctx.slaves, plan)]
         with_in = [it for it in items if it[7]]
         fail = ctx.fail
         rec = rows[:, 1:]
         flush = writer.flush_every if writer is not None else 0
         for k in range(n):
             t = t0 + k * h
-            if jacobi:
-                for c, set_real, _d, _g, _ov, _no, _op, n_in, in_vr, in_ptr, in_view, src_idx, s in with_in:
-                    take(vec, src_idx, out=in_view)
-                    if set_real(c, in_vr, n_in, in_ptr) > 1:
-                        fail(s, "fmi2SetReal", t, k)
-                for c, _s, do_step, _g, *_r, s in items:
-                    st = do_step(c, t, h, 1)
-                    if st > 1:
-                        fail(s, "fmi2DoStep", t, k, st)
-                for c, _s, _d, get_real, out_vr, n_out, out_ptr, *_r, s in items:
-                    if get_real(c, out_vr, n_out, out_ptr) > 1:
-                        fail(s, "fmi2GetReal", t, k)
-            else:
-                raise AssertionError("gauss-seidel runs in _loop_gs")
+            for c, set_real, _d, _g, _ov, _no, _op, n_in, in_vr, in_ptr, in_view, src_idx, s in with_in:
+                take(vec, src_idx, out=in_view)
+                if set_real(c, in_vr, n_in, in_ptr) > 1:
+                    fail(s, "fmi2SetReal", t, k)
+            for c, _s, do_step, _g, *_r, s in items:
+                st = do_step(c, t, h, 1)
+                if st > 1:
+                    fail(s, "fmi2DoStep", t, k, st)
+            for c, _s, _d, get_real, out_vr, n_out, out_ptr, *_r, s in items:
+                if get_real(c, out_vr, n_out, out_ptr) > 1:
+                    fail(s, "fmi2GetReal", t, k)
             rec[k + 1] = vec[rec_idx]
             rows[k + 1, 0] = t0 + (k + 1) * h
             if flush and (k + 2) % flush == 0:
