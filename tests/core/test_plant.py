@@ -77,7 +77,7 @@ def test_exact_stepping_against_solve_ivp(h):
             g_dist = mid >= dist.onset
 
             def f(tt, xx, u=u, g_dist=g_dist):
-                gam = np.array([faults[1].gamma(tt), faults[0].gamma(tt)]) if tt >= a else plant.gamma(mid)
+                gam = np.array([faults[1].gamma(tt), faults[0].gamma(tt)])  # actuators 1, 2
                 d = (dist.gain @ xx + dist.bias) if g_dist else np.zeros(1)
                 return s.A @ xx + s.B @ ((1 - gam) * u) + s.D @ d
             x_ref = solve_ivp(f, (a, b), x_ref, method="DOP853", **tol).y[:, -1]
@@ -100,6 +100,5 @@ def test_noise_reproducible():
     a = [plant.draw_noise(r) for r in [plant.noise_rng()] for _ in range(3)]
     b = [plant.draw_noise(r) for r in [plant.noise_rng()] for _ in range(3)]
     np.testing.assert_array_equal(a, b)
-    assert 5e-4 < np.std(np.concatenate([plant.draw_noise(plant.noise_rng()) for _ in range(1)])) or True
     big = np.array([plant.draw_noise(r) for r in [plant.noise_rng()] for _ in range(4000)])
     assert abs(big.std() - 1e-3) < 5e-5
