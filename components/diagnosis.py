@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .lti import LTISystem, ModelError
+from .lti import LTISystem, ModelError, zoh
 from .uio import UIODesign, design_bank, design_full_uio
 
 __all__ = ["DiagnoserConfig", "Diagnoser", "DiagnosisOutputs", "ESTIMATORS"]
@@ -130,7 +130,6 @@ class Diagnoser:
         self._hold_steps = int(np.ceil(c.hold_time / c.h - 1e-9))
         if c.method in ("filtered", "ydot"):
             # continuous eq. (22) on the continuous design; observer run with y held
-            from .lti import zoh
             self.full_c = design_full_uio(s, c.full_poles, domain="c")
             fc = self.full_c
             self._wc_Phi, self._wc_G = zoh(fc.F, fc.G, c.h)
@@ -203,7 +202,9 @@ class Diagnoser:
         V = lambda name: self.view(st, name)  # noqa: E731
         # --- residual evaluation at t_k (bank)
         res = self.residuals(state, y)
-        xh = self.xhat(state, y)
+        wf = V("w_full")
+        x2 = self.full.xbar2(wf, y)
+        xh = self.full.xhat(wf, y, x2)
         raw = np.linalg.norm(res, axis=1)
         nf = V("norm_f")
         nf[:] = self._alpha_r * nf + (1.0 - self._alpha_r) * raw
@@ -218,8 +219,6 @@ class Diagnoser:
             V("S_uu")[:] = 0.0
             V("S_w")[:] = 0.0
         # --- fault estimate (eq. 22)
-        wf = V("w_full")
-        x2 = self.full.U1 @ (y - s.C @ self.full.N @ wf)
         fhat, u_ref, z = None, None, None
         if c.method == "discrete":
             if V("have_prev")[0] >= 2:
@@ -271,7 +270,7 @@ class Diagnoser:
         # --- observer updates to k + 1
         wb, i = V("w_bank"), 0
         for b in self.bank:
-            wb[i:i + b.order] = b.step(wb[i:i + b.order], y, u[list(b.known)])
+            wb[i:i + b.order] = b.step(wb[i:i + b.order], y, u[b.known_idx])
             i += b.order
         wf[:] = self.full.step(wf, y, np.zeros(0))
         V("k")[0] += 1

@@ -27,6 +27,7 @@ alone.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.linalg import null_space, solve_continuous_are, solve_discrete_are
@@ -100,10 +101,23 @@ class UIODesign:
     def q(self) -> int:
         return self.U1.shape[0]
 
-    def xhat(self, w: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """State estimate of eq. (21): ``T [w; U1 (y - C N w)]``."""
-        CN = self.C @ self.N
-        return self.T @ np.concatenate([w, self.U1 @ (y - CN @ w)])
+    @cached_property
+    def known_idx(self) -> np.ndarray:
+        """Indices of the known actuator inputs (for ``u[known_idx]``)."""
+        return np.array(self.known, dtype=int)
+
+    @cached_property
+    def CN(self) -> np.ndarray:
+        """``C N`` (used at every sample)."""
+        return self.C @ self.N
+
+    def xbar2(self, w: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Estimate of the unknown-input part of the state: ``U1 (y - C N w)`` (eq. 16)."""
+        return self.U1 @ (y - self.CN @ w)
+
+    def xhat(self, w: np.ndarray, y: np.ndarray, xbar2: np.ndarray | None = None) -> np.ndarray:
+        """State estimate of eq. (21): ``T [w; U1 (y - C N w)]`` (``xbar2`` if already computed)."""
+        return self.T @ np.concatenate([w, self.xbar2(w, y) if xbar2 is None else xbar2])
 
     def residual(self, w: np.ndarray, y: np.ndarray) -> np.ndarray:
         """``r = y - C xhat = Q (U3 y - C~1 w)`` (m,)."""
@@ -121,7 +135,7 @@ class UIODesign:
         form is the same with the one-step matrices.
         """
         r = self.order
-        CN = self.C @ self.N
+        CN = self.CN
         P = self.U1 @ CN @ self.F + self.Abar[r:, :r] - self.Abar[r:, r:] @ self.U1 @ CN
         return P / self.scale[:, None]
 
