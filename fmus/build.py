@@ -24,7 +24,6 @@ import ast
 import hashlib
 import json
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -99,9 +98,14 @@ def _hash_files(items: Iterable[tuple[str, Path]]) -> str:
     return h.hexdigest()
 
 
+def _core_items(core_dir: Path) -> list[tuple[str, Path]]:
+    """The vendored sources, labelled, in a fixed order (the input of both hashes)."""
+    items = [(f"core/{p.relative_to(core_dir).as_posix()}", p) for p in _core_files(Path(core_dir))]
+    return items + [("fmi_support.py", SUPPORT_FILE)]
+
+
 def _core_hash(core_dir: Path) -> str:
-    items = [(f"core/{p.relative_to(core_dir).as_posix()}", p) for p in _core_files(core_dir)]
-    return _hash_files(items + [("fmi_support.py", SUPPORT_FILE)])
+    return _hash_files(_core_items(core_dir))
 
 
 def source_hash(script: Path, core_package: Path = CORE_DIR) -> str:
@@ -110,10 +114,7 @@ def source_hash(script: Path, core_package: Path = CORE_DIR) -> str:
     Covers the vendored sources, the slave script and this build module.
     """
     script = Path(script)
-    items = [(f"core/{p.relative_to(core_package).as_posix()}", p)
-             for p in _core_files(Path(core_package))]
-    items += [("fmi_support.py", SUPPORT_FILE), ("build.py", Path(__file__).resolve()),
-              (f"script/{script.name}", script)]
+    items = _core_items(core_package) + [("build.py", Path(__file__).resolve()), (f"script/{script.name}", script)]
     return _hash_files(items)
 
 
@@ -510,11 +511,12 @@ def build_all(out_dir: Path = FMUS_DIR, *, scripts: Iterable[str] | None = None)
     return built
 
 
-def _find_built(out_dir: Path, script_name: str) -> Path | None:
+def _find_built(out_dir: Path, script_name: str) -> dict | None:
+    """Build info of the FMU in ``out_dir`` built from ``script_name`` (None if none)."""
     for fmu in sorted(Path(out_dir).glob("*.fmu")):
         info = read_build_info(fmu)
         if info and info.get("script_name") == script_name:
-            return fmu
+            return info
     return None
 
 
@@ -522,19 +524,15 @@ def is_stale(out_dir: Path = FMUS_DIR, *, scripts: Iterable[str] | None = None,
              core_package: Path = CORE_DIR) -> bool:
     """Whether the FMUs in ``out_dir`` must be rebuilt.
 
-    True if an FMU for one of the scripts is missing, is older than any
-    ``*.py`` in ``components/`` or ``fmus/``, or its embedded source hash
-    differs from the current sources.  Missing slave scripts raise
-    :class:`FmuBuildError`.
+    True if an FMU for one of the scripts is missing or its embedded source
+    hash (:func:`source_hash`: the vendored sources, the script and this
+    module) differs from the current sources.  File times are not used: a
+    checkout that only touches files does not force a rebuild.  Missing
+    slave scripts raise :class:`FmuBuildError`.
     """
-    paths = _scripts(scripts)
-    newest = max(p.stat().st_mtime for p in [*_core_files(Path(core_package)),
-                                             *FMUS_DIR.glob("*.py"), *paths])
-    for s in paths:
-        fmu = _find_built(out_dir, s.name)
-        if fmu is None or fmu.stat().st_mtime < newest:
-            return True
-        if read_build_info(fmu)["source_hash"] != source_hash(s, core_package):
+    for s in _scripts(scripts):
+        info = _find_built(out_dir, s.name)
+        if info is None or info["source_hash"] != source_hash(s, core_package):
             return True
     return False
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -274,6 +275,9 @@ def test_is_stale_and_build_all(tmp_path):
     _build_toy(out, toy)
     assert not is_stale(out, **kw)
     util = toy / "ftctoy_core" / "util.py"
+    later = util.stat().st_mtime + 100
+    os.utime(util, (later, later))  # touched, content unchanged: still up to date
+    assert not is_stale(out, **kw)
     util.write_text(util.read_text() + "\n# changed\n")
     assert is_stale(out, **kw)
     with pytest.raises(FmuBuildError, match="missing FMU slave script.*nope_missing.py"):
