@@ -62,7 +62,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 
 from .checks import CheckedSystem, check_system
 from .results import CsvWriter, to_structured
-from .system import ALGORITHMS, System, SystemFileError, as_system, split_ref
+from .system import System, SystemFileError, as_system, split_ref
 
 __all__ = ["Master", "RunStats", "SimulationError", "run"]
 
@@ -126,6 +126,7 @@ class _Slave:
         self.fmu = fmu
         self.messages: deque[str] = deque(maxlen=200)
         self.instantiated = False
+        self.fatal = False  # returned fmi2Fatal: FMI 2.0 allows no further call, not even freeInstance
 
         def logger(env, instance, status, category, message):
             text = message.decode("utf-8", "replace") if message else ""
@@ -169,9 +170,6 @@ class Master:
                  fmu_logging: bool = True):
         system = as_system(system)
         if algorithm is not None:
-            if algorithm not in ALGORITHMS:
-                raise SystemFileError(f"unknown algorithm {algorithm!r}: expected one of {ALGORITHMS}",
-                                      system.where)
             system = system.with_experiment(algorithm=algorithm)
         self.checked: CheckedSystem = check_system(system)
         self.system = system
@@ -254,7 +252,7 @@ class Master:
             if writer:
                 writer.close()
             for s in slaves:
-                if s.instantiated:
+                if s.instantiated and not s.fatal:
                     try:
                         s.fmu.freeInstance()
                     except Exception:  # pragma: no cover
@@ -457,9 +455,11 @@ class _Context:
 
     def fail(self, slave: _Slave, call: str, t: float, k: int, status: int | None = None):
         label = _STATUS[status] if status is not None and 0 <= status < len(_STATUS) else "error"
+        slave.fatal = slave.fatal or status == 4
         raise _StepFailed(t, slave, call, label.lower(), k + 1)
 
     def call(self, slave: _Slave, call: str, status: int):
+        slave.fatal = slave.fatal or status == 4
         if status > 1:
             raise _StepFailed(self.time, slave, call, _STATUS[status].lower() if status < 6 else str(status),
                               self.done)
@@ -468,6 +468,7 @@ class _Context:
         try:
             return fn()
         except FMICallException as e:
+            slave.fatal = slave.fatal or getattr(e, "status", None) == 4
             raise _StepFailed(self.time, slave, call, str(e), self.done) from None
 
 
