@@ -80,13 +80,9 @@ class Scenario:
         for k, v in finite.items():
             if not math.isfinite(v):
                 raise ScenarioError(f"{k} = {v} must be finite")
-        if self.step <= 0:
-            raise ScenarioError(f"step = {self.step} must be > 0")
-        if self.stop <= self.start:
-            raise ScenarioError(f"stop = {self.stop} must be > start = {self.start}")
-        n = (self.stop - self.start) / self.step
-        if abs(n - round(n)) > 1e-6 * max(1.0, n):
-            raise ScenarioError(f"(stop - start) / step = {n:.6g} must be an integer")
+        problem = Experiment(stop=self.stop, step=self.step, start=self.start, algorithm=self.algorithm).problem()
+        if problem:
+            raise ScenarioError(problem)
         if self.ramp < 0:
             raise ScenarioError(f"ramp = {self.ramp} must be >= 0")
         if self.noise_std < 0:
@@ -312,9 +308,17 @@ def format_table(summary: dict) -> str:
 
 
 # ----------------------------------------------------------------------------- CLI
+class _OneLineParser(argparse.ArgumentParser):
+    """Argument errors as one line (``ftcfmu run: error: ...``) and exit status 2."""
+
+    def error(self, message: str):
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
 def _parser() -> argparse.ArgumentParser:
     d = Scenario()
-    ap = argparse.ArgumentParser(prog="ftcfmu run", description="Run the paper's case study (section 4).")
+    ap = _OneLineParser(prog="ftcfmu run", description="Run the paper's case study (section 4).")
     ap.add_argument("--out", default="out", help="output directory (default: out/)")
     ap.add_argument("--fmu-dir", default="fmus", help="where the FMUs are built (default: fmus/)")
     ap.add_argument("--actuator", type=int, action="append", help="faulty actuator, 1-based (repeatable; default 2)")

@@ -206,12 +206,9 @@ def check_system(system: System) -> CheckedSystem:
     """
     where = system.where
     exp = system.experiment
-    if exp.step <= 0 or exp.stop <= exp.start:
-        raise SystemFileError(f"experiment needs step > 0 and stop > start "
-                              f"(start={exp.start}, stop={exp.stop}, step={exp.step})", where)
-    if abs(exp.n_steps * exp.step - (exp.stop - exp.start)) > 1e-9 * max(1.0, abs(exp.stop)):
-        raise SystemFileError(f"(stop - start) / step = {(exp.stop - exp.start) / exp.step} "
-                              f"is not an integer", where)
+    problem = exp.problem()
+    if problem:
+        raise SystemFileError(problem, where)
     seen = set()
     comps = []
     for comp in system.components:

@@ -170,6 +170,17 @@ class Experiment:
         n = (self.stop - self.start) / self.step
         return int(round(n))
 
+    def problem(self) -> str | None:
+        """What is wrong with this experiment, or None (the one place these rules live)."""
+        if not (self.step > 0 and self.stop > self.start):
+            return (f"experiment needs step > 0 and stop > start "
+                    f"(start={self.start}, stop={self.stop}, step={self.step})")
+        if abs(self.n_steps * self.step - (self.stop - self.start)) > 1e-9 * max(1.0, abs(self.stop)):
+            return f"(stop - start) / step = {(self.stop - self.start) / self.step} is not an integer"
+        if self.algorithm not in ALGORITHMS:
+            return f"experiment.algorithm = {self.algorithm!r}: expected one of {ALGORITHMS}"
+        return None
+
 
 @dataclass(frozen=True)
 class System:
@@ -297,13 +308,13 @@ def system_from_dict(data: Mapping[str, Any], source: Path | None = None,
             raise SystemFileError(f"unknown key experiment.{key}", file)
     num = (int, float)
     algorithm = _get(exp_t, "algorithm", str, file, "experiment", "gauss-seidel")
-    if algorithm not in ALGORITHMS:
-        raise SystemFileError(f"experiment.algorithm = {algorithm!r}: expected one of {ALGORITHMS}", file)
     order = _get(exp_t, "order", list, file, "experiment", None)
     exp = Experiment(start=float(_get(exp_t, "start", num, file, "experiment", 0.0)),
                      stop=float(_get(exp_t, "stop", num, file, "experiment")),
                      step=float(_get(exp_t, "step", num, file, "experiment")),
                      algorithm=algorithm, order=tuple(order) if order is not None else None)
+    if exp.problem():
+        raise SystemFileError(exp.problem(), file)
 
     comps_t = _get(data, "components", dict, file, "system")
     comps = []

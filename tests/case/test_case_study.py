@@ -115,8 +115,10 @@ def test_cosimulation_matches_independent_reference(case, variant, fault, dist):
 
 @pytest.mark.parametrize("args, message", [
     (["--magnitude", "1.0"], "must be in [0, 1)"),
-    (["--step", "0"], "step = 0.0 must be > 0"),
-    (["--stop", "0"], "must be > start"),
+    (["--step", "0"], "needs step > 0 and stop > start (start=0.0, stop=7.0, step=0.0)"),
+    (["--stop", "0"], "needs step > 0 and stop > start (start=0.0, stop=0.0, step=0.001)"),
+    (["--step", "0.000999999857"], "is not an integer"),
+    (["--algorithm", "euler"], "invalid choice: 'euler'"),
     (["--actuator", "3"], "unknown actuator 3"),
     (["--estimator", "magic"], "estimator 'magic'"),
 ])
