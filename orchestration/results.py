@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 from pathlib import Path
 from typing import IO, Sequence
 
@@ -67,7 +68,7 @@ def read_csv(path: str | Path) -> np.ndarray:
     """Read a result CSV back as a structured array (column names kept verbatim)."""
     with open(path, newline="") as f:
         names = next(csv.reader(f))
-        data = np.loadtxt(f, delimiter=",", ndmin=2) if f.readable() else np.empty((0, len(names)))
-    if data.size == 0:
-        data = np.empty((0, len(names)))
+        rest = f.read()
+    data = (np.loadtxt(io.StringIO(rest), delimiter=",", ndmin=2) if rest.strip()
+            else np.empty((0, len(names))))
     return to_structured(data, names[1:])

@@ -277,7 +277,6 @@ def run_ssp_libcosim(ssp: str | Path, stop: float, step: float,
         ``k = 1..N``: libcosim initializes the FMUs during its first step, so
         there is no row at ``t_0``.
     """
-    from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
@@ -310,12 +309,19 @@ def run_ssp_libcosim(ssp: str | Path, stop: float, step: float,
                 raise SystemFileError("unknown variable in libcosim execution", ssp, c, v)
             refs.append((idx[c][0], idx[c][1][v]))
         rows = np.zeros((n, 1 + len(refs)))
+        # one observer call per slave and step: (slave, its value references, their columns)
+        groups = {}
+        for j, (si, vr) in enumerate(refs):
+            groups.setdefault(si, ([], []))
+            groups[si][0].append(vr)
+            groups[si][1].append(1 + j)
+        groups = [(si, vrs, np.array(cols)) for si, (vrs, cols) in groups.items()]
         for k in range(n):
             if not ex.step(1):
                 raise RuntimeError(f"libcosim step {k} failed")
             rows[k, 0] = (k + 1) * step
-            for j, (si, vr) in enumerate(refs):
-                rows[k, 1 + j] = obs.last_real_values(si, [vr])[0]
+            for si, vrs, cols in groups:
+                rows[k, cols] = obs.last_real_values(si, vrs)
         del ex
         return to_structured(rows, list(variables))
     finally:
