@@ -27,11 +27,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from components.closed_loop import simulate_closed_loop  # noqa: E402
-from components.diagnosis import ESTIMATORS, Diagnoser, DiagnoserConfig  # noqa: E402
-from components.lti import vtol_system  # noqa: E402
-from components.pim import PAPER_E, Accommodator, ActivationConfig, PimDesign, paper_reference_model  # noqa: E402
-from components.plant import DiscretePlant, PlantConfig, paper_disturbance, paper_fault  # noqa: E402
+from components.closed_loop import paper_closed_loop, settling_time  # noqa: E402
+from components.diagnosis import ESTIMATORS, DiagnoserConfig  # noqa: E402
 
 H, STOP, T_F, GAMMA = 1e-3, 4.0, 2.0, 0.7
 NOISE = 1e-3
@@ -41,20 +38,14 @@ RESIDUAL_TAU = 0.005
 
 
 def run(method: str, noise: float, seed: int, threshold=1e-6, faulty: bool = True, residual_tau: float = 0.0):
-    s = vtol_system()
-    plant = DiscretePlant(PlantConfig(s, faults=(paper_fault(onset=T_F),) if faulty else (),
-                                      disturbance=paper_disturbance(), noise_std=noise, seed=seed))
-    diag = Diagnoser(s, DiagnoserConfig(h=H, method=method, threshold=threshold, residual_tau=residual_tau))
-    ctrl = Accommodator(PimDesign(s, paper_reference_model(s), PAPER_E), ActivationConfig(test="never"), H)
-    return simulate_closed_loop(plant, diag, ctrl, STOP, H)
+    cfg = DiagnoserConfig(h=H, method=method, threshold=threshold, residual_tau=residual_tau)
+    return paper_closed_loop(STOP, h=H, onset=T_F, fault=faulty, noise_std=noise, seed=seed,
+                             activation="never", diagnoser=cfg)[0]
 
 
 def settling(t, g, band):
     """Time after the fault from which |g - 0.7| <= band for good (nan: never)."""
-    bad = np.flatnonzero(np.abs(g - GAMMA) > band)
-    if bad.size == 0:
-        return t[0] - T_F
-    return t[bad[-1] + 1] - T_F if bad[-1] + 1 < len(t) else np.nan
+    return settling_time(t, g - GAMMA, band) - T_F
 
 
 def metrics(r):
@@ -76,7 +67,7 @@ def main() -> None:
     thr = 1.5 * cal.norms[:-1].max(axis=0)
     print(f"calibrated thresholds (1.5 x fault-free max, noise std {NOISE:g}, residual_tau {RESIDUAL_TAU:g} s): "
           f"{np.array2string(thr, precision=4)}")
-    rows, summary = [], {}
+    summary = {}
     for method in ESTIMATORS:
         m0 = metrics(run(method, 0.0, 0))  # deterministic: one run stands for every seed
         summary[(method, 0.0)] = [m0]

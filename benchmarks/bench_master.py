@@ -10,7 +10,6 @@ second run), the master overhead ``wall - fmu`` and its ratio to the FMU time
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import tempfile
 import time

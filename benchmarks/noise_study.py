@@ -18,21 +18,14 @@ import argparse
 
 import numpy as np
 
-from components.closed_loop import simulate_closed_loop
-from components.diagnosis import Diagnoser, DiagnoserConfig
-from components.lti import vtol_system
-from components.pim import PAPER_E, Accommodator, ActivationConfig, PimDesign, paper_reference_model
-from components.plant import DiscretePlant, PlantConfig, paper_disturbance, paper_fault
+from components.closed_loop import paper_closed_loop
+from components.diagnosis import DiagnoserConfig
 
 
 def run(seed, fault, thr, a, stop):
-    s = vtol_system()
-    pc = PlantConfig(s, faults=(paper_fault(),) if fault else (), disturbance=paper_disturbance(),
-                     noise_std=a.noise, seed=seed)
-    diag = Diagnoser(s, DiagnoserConfig(h=1e-3, threshold=thr, residual_tau=a.residual_tau,
-                                        hold_time=a.hold_time, tau_gamma=a.tau_gamma))
-    ctrl = Accommodator(PimDesign(s, paper_reference_model(s), PAPER_E), ActivationConfig(test="never"), 1e-3)
-    return simulate_closed_loop(DiscretePlant(pc), diag, ctrl, stop, 1e-3)
+    cfg = DiagnoserConfig(h=1e-3, threshold=thr, residual_tau=a.residual_tau, hold_time=a.hold_time,
+                          tau_gamma=a.tau_gamma)
+    return paper_closed_loop(stop, fault=fault, noise_std=a.noise, seed=seed, activation="never", diagnoser=cfg)[0]
 
 
 def main():

@@ -17,11 +17,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .diagnosis import Diagnoser
-from .pim import Accommodator
-from .plant import DiscretePlant
+from .diagnosis import Diagnoser, DiagnoserConfig
+from .lti import vtol_system
+from .pim import PAPER_E, Accommodator, ActivationConfig, PimDesign, paper_reference_model
+from .plant import DiscretePlant, PlantConfig, paper_disturbance, paper_fault
 
-__all__ = ["simulate_closed_loop", "ClosedLoopResult"]
+__all__ = ["simulate_closed_loop", "ClosedLoopResult", "paper_closed_loop", "settling_time"]
 
 
 @dataclass(frozen=True)
@@ -80,3 +81,31 @@ def simulate_closed_loop(plant: DiscretePlant, diag: Diagnoser, ctrl: Accommodat
     return ClosedLoopResult(
         t=t0 + h * np.arange(T), isolated=iso, mode=mode,
         detection_time=float(diag.view(ds, "t_det")[0]), activation_time=ctrl.activation_time(cs), **rec)
+
+
+def paper_closed_loop(stop: float = 7.0, *, h: float = 1e-3, actuator: int = 1, magnitude: float = 0.7,
+                      onset: float = 2.0, fault: bool = True, disturbance: bool = True, noise_std: float = 0.0,
+                      seed: int = 0, activation: str = "settled",
+                      diagnoser: DiagnoserConfig | None = None) -> tuple[ClosedLoopResult, Diagnoser]:
+    """The paper's scenario (section 4) in-process: VTOL, eq. (28) gains, eq. (29) disturbance, eq. (30) fault.
+
+    ``actuator`` is 0-based; ``diagnoser`` defaults to ``DiagnoserConfig(h=h)``.
+    Returns the result and the diagnoser (for its designs).
+    """
+    s = vtol_system()
+    plant = DiscretePlant(PlantConfig(s, faults=(paper_fault(magnitude, onset, actuator),) if fault else (),
+                                      disturbance=paper_disturbance() if disturbance else None,
+                                      noise_std=noise_std, seed=seed))
+    diag = Diagnoser(s, diagnoser or DiagnoserConfig(h=h))
+    ctrl = Accommodator(PimDesign(s, paper_reference_model(s), PAPER_E), ActivationConfig(test=activation), h)
+    return simulate_closed_loop(plant, diag, ctrl, stop, h, oracle=activation == "oracle"), diag
+
+
+def settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float:
+    """First time after which ``|err| <= band`` for good (``t[0]`` if always, nan if never)."""
+    bad = np.flatnonzero(np.abs(err) > band)
+    if bad.size == 0:
+        return float(t[0])
+    if bad[-1] == len(t) - 1:
+        return float("nan")
+    return float(t[bad[-1] + 1])

@@ -12,11 +12,13 @@ import argparse
 import json
 import math
 import sys
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+
+from components.closed_loop import settling_time
 
 from .system import Component, Connection, Experiment, System
 
@@ -231,16 +233,6 @@ def run_case_study(sc: Scenario, out: Path, fmu_dir: Path = Path("fmus")) -> dic
 # ------------------------------------------------------------------------ metrics
 def _cols(res: np.ndarray, name: str, n: int) -> np.ndarray:
     return np.column_stack([res[c] for c in _vec(name, n)])
-
-
-def settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float:
-    """First time after which ``|err| <= band`` for good (nan if never)."""
-    bad = np.flatnonzero(np.abs(err) > band)
-    if bad.size == 0:
-        return float(t[0])
-    if bad[-1] == len(t) - 1:
-        return float("nan")
-    return float(t[bad[-1] + 1])
 
 
 def _nan_none(x: float) -> float | None:

@@ -71,9 +71,7 @@ def _main(argv: Sequence[str] | None) -> int:
     if argv[:1] == ["run"] and not any(a == "--system" or a.startswith("--system=") for a in argv):
         mod = importlib.import_module("orchestration.case_study")
         return int(mod.main(argv[1:]) or 0)
-    args, rest = ap.parse_known_args(argv)
-    if rest:
-        ap.error(f"unrecognized arguments: {' '.join(rest)}")
+    args = ap.parse_args(argv)
     if args.command == "run":
         from .master import run
         system = _load(args.system, args.step, args.stop)
@@ -96,8 +94,6 @@ def _main(argv: Sequence[str] | None) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ftcfmu``; returns the exit status."""
-    from .master import SimulationError
-
     with warnings.catch_warnings():
         warnings.simplefilter("default")
         warnings.showwarning = lambda m, *a, **k: print(f"ftcfmu: warning: {m}", file=sys.stderr)

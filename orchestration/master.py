@@ -62,7 +62,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 
 from .checks import CheckedSystem, check_system
 from .results import CsvWriter, to_structured
-from .system import System, SystemFileError, as_system, split_ref
+from .system import System, as_system, split_ref
 
 __all__ = ["Master", "RunStats", "SimulationError", "run"]
 

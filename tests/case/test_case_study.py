@@ -55,19 +55,26 @@ def case(tmp_path_factory):
 
 
 def reference(fault: bool, disturbance: bool, t_switch: float | None, stop=7.0, h=1e-3):
-    """Monolithic sampled-data closed loop: x' = A x + B (I - Gamma(t)) u + e3 d(t)."""
+    """Monolithic sampled-data closed loop: x' = A x + B (I - Gamma(t)) u + e3 d(t).
+
+    Before ``t_switch``: eq. (28), ``u = e - K_n x``; from it, eq. (25)-(26) with the
+    true Gamma: ``K_r = (I - Gamma)^-1 K_n``, ``G_r e = (I - Gamma)^-1 e``.
+    """
+    scale = 1.0 / (1.0 - np.array([0.0, 0.7]))  # (I - Gamma)^-1
+
+    def f(tt, xx, u):
+        g = np.array([0.0, 0.7 if fault and tt >= 2.0 else 0.0])
+        d = 0.5 * xx[1] + 0.2 * xx[2] if disturbance and tt >= 1.0 else 0.0
+        return A @ xx + B @ ((1 - g) * u) + np.array([0, 0, d, 0])
+
     x = np.zeros(4)
     out = [x]
     for k in range(int(round(stop / h))):
         t = k * h
-        K = KN / (1 - np.array([0.0, 0.7]))[:, None] if t_switch is not None and t >= t_switch - 1e-12 else KN
-        u = (E if K is KN else E / (1 - np.array([0.0, 0.7]))) - K @ x
-
-        def f(tt, xx):
-            g = np.array([0.0, 0.7 if fault and tt >= 2.0 else 0.0])
-            d = 0.5 * xx[1] + 0.2 * xx[2] if disturbance and tt >= 1.0 else 0.0
-            return A @ xx + B @ ((1 - g) * u) + np.array([0, 0, d, 0])
-        x = solve_ivp(f, (t, t + h), x, method="DOP853", rtol=1e-10, atol=1e-12).y[:, -1]
+        u = E - KN @ x
+        if t_switch is not None and t >= t_switch - 1e-12:
+            u = scale * u
+        x = solve_ivp(f, (t, t + h), x, method="DOP853", rtol=1e-10, atol=1e-12, args=(u,)).y[:, -1]
         out.append(x)
     return np.array(out)
 
@@ -96,7 +103,7 @@ def test_summary_meets_targets(case):
     assert s["max_residual_healthy"] < 1e-9
     assert abs(s["gamma_hat_final"][1] - 0.7) <= 0.007 and s["gamma_hat_final"][0] == 0.0
     assert s["gamma_settling_after_fault_s"] <= 0.5
-    assert s["activation_time_s"] - 2.0 <= 1.0
+    assert s["detection_time_s"] <= s["activation_time_s"] <= 3.0  # online test, within 1 s of the fault
     assert s["activation_time_oracle_s"] >= s["detection_time_s"]
     assert s["tracking_error_final"] < 1e-2 < s["tracking_error_final_unaccommodated"]
     assert s["settings"]["stop"] == 7.0 and s["settings"]["actuators"] == [2]

@@ -48,7 +48,7 @@ def test_zoh_matches_series():
     s = vtol_system()
     Phi, G = zoh(s.A, s.B, 1e-3)
     # Taylor series to 6th order is exact to ~1e-20 for h = 1 ms
-    h, Ak, term, series, gser = 1e-3, np.eye(4), np.eye(4), np.eye(4), np.zeros((4, 4))
+    h, term, series, gser = 1e-3, np.eye(4), np.eye(4), np.zeros((4, 4))
     for k in range(1, 8):
         gser += term * h / k
         term = term @ s.A * h / k

@@ -6,7 +6,7 @@ import pytest
 
 from orchestration.master import Master, SimulationError, run
 from orchestration.results import read_csv
-from orchestration.system import SystemFileWarning, load_system
+from orchestration.system import load_system
 
 from conftest import H, toy_expected, write_system
 
