@@ -27,7 +27,7 @@ from pythonfmu.enums import Fmi2Status
 # Every FMU vendors the same core under the same name: import all of it now, so that an FMU
 # loaded later in this interpreter never needs a module from an extraction dir the importer
 # may have deleted since (fmpy.simulate_fmu removes it).
-from fmus.fmi_support import FtcSlave, integer, real, real_matrix, real_vector, registry_of
+from fmus.fmi_support import FtcSlave, integer, real, real_matrix, real_vector
 
 _VTOL = vtol_system()
 N, P, M, L = _VTOL.n, _VTOL.p, _VTOL.m, _VTOL.l
