@@ -7,18 +7,6 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from fmus.build import build_all
-
-NAMES = ("VtolPlant", "UioBank", "PimController")
-
-
-@pytest.fixture(scope="session")
-def built_fmus(tmp_path_factory) -> dict[str, Path]:
-    """``{model name: .fmu}`` for the three FMUs, built by :func:`fmus.build.build_all`."""
-    paths = build_all(tmp_path_factory.mktemp("ftcfmu_fmus"))
-    out = {p.stem: p for p in paths}
-    assert set(out) == set(NAMES), out
-    return out
 
 
 @pytest.fixture(scope="session")

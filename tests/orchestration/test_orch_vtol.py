@@ -20,11 +20,8 @@ VARS = ["plant.x[1]", "plant.x[2]", "plant.x[3]", "plant.x[4]", "uio.gamma_hat[2
 
 
 @pytest.fixture(scope="module")
-def vtol(tmp_path_factory):
-    from fmus.build import build_all
-
-    d = tmp_path_factory.mktemp("vtol_fmus")
-    build_all(d)
+def vtol(built_fmus):
+    d = built_fmus["VtolPlant"].parent
     sc = Scenario(stop=2.5, algorithm="jacobi")
     system = scenario_system(sc, "accommodated", d).with_record(VARS)
     return system, run(system)
