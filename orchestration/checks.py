@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import logging
 import warnings
-import zipfile
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +43,7 @@ class CheckedComponent:
         except KeyError:
             raise SystemFileError("unknown variable", where, self.name, name) from None
 
-    @property
+    @cached_property
     def feedthrough_inputs(self) -> frozenset[str] | None:
         """Inputs some output depends on directly; None means all (undeclared)."""
         deps: set[str] = set()
@@ -70,7 +70,7 @@ class CheckedSystem:
         return next(i for i, c in enumerate(self.components) if c.name == name)
 
 
-def _unit(md: ModelDescription, v: ModelVariable) -> str | None:
+def _unit(v: ModelVariable) -> str | None:
     if v.unit:
         return v.unit
     if v.declaredType is not None and getattr(v.declaredType, "unit", None):
@@ -105,14 +105,14 @@ def _read_md(comp_name: str, fmu: Path, where: str) -> ModelDescription:
         raise SystemFileError(f"FMU file not found: {fmu}", where, comp_name)
     try:
         md = read_model_description(str(fmu), validate=False)
-    except (zipfile.BadZipFile, KeyError, OSError, Exception) as e:  # fmpy raises bare Exception
+    except Exception as e:  # zip, XML and fmpy's bare Exception alike
         raise SystemFileError(f"cannot read FMU {fmu}: {e}", where, comp_name) from None
     if md.fmiVersion != "2.0" or md.coSimulation is None:
         raise SystemFileError(f"{fmu} is not an FMI 2.0 co-simulation FMU", where, comp_name)
     return md
 
 
-def _resolve_starts(comp, md, variables, where) -> tuple:
+def _resolve_starts(comp, variables, where) -> tuple:
     starts = []
     for name, value in comp.parameters.items():
         if name in variables or (flat := flatten_value(name, value)) is None:
@@ -218,7 +218,7 @@ def check_system(system: System) -> CheckedSystem:
         md = _read_md(comp.name, Path(comp.fmu), where)
         variables = {v.name: v for v in md.modelVariables}
         comps.append(CheckedComponent(comp.name, Path(comp.fmu), md, variables,
-                                      _resolve_starts(comp, md, variables, where)))
+                                      _resolve_starts(comp, variables, where)))
     by_name = {c.name: c for c in comps}
 
     def comp_of(name: str) -> CheckedComponent:
@@ -248,7 +248,7 @@ def check_system(system: System) -> CheckedSystem:
             raise SystemFileError(f"input connected twice: from {driven[key]} and from "
                                   f"{conn.src}.{conn.src_var}", where, d.name, dv.name)
         driven[key] = f"{conn.src}.{conn.src_var}"
-        us, ud = _unit(s.md, sv), _unit(d.md, dv)
+        us, ud = _unit(sv), _unit(dv)
         if us and ud and us != ud:
             unit_msgs.append(f"'{conn}': unit {us!r} -> {ud!r}")
     if unit_msgs:

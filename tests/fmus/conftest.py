@@ -1,7 +1,6 @@
 """Session fixtures for the ftcfmu FMUs: built once into a temporary directory."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import pytest
 from fmpy import extract, read_model_description
