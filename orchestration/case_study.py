@@ -162,17 +162,22 @@ def write_system_toml(system: System, path: Path) -> Path:
     """Write ``system`` as a human-editable system file (FMU paths relative to it)."""
     import os
 
+    from .ssp import _fmt
+
+    exp = system.experiment
     lines = [f'name = "{system.name}"', "connections = ["]
-    lines += [f'    "{c.src}.{c.src_var} -> {c.dst}.{c.dst_var}",' for c in system.connections]
-    lines += ["]", "", "[experiment]", f"start = {system.experiment.start!r}",
-              f"stop = {system.experiment.stop!r}", f"step = {system.experiment.step!r}",
-              f'algorithm = "{system.experiment.algorithm}"']
+    lines += [f'    "{c}",' for c in system.connections]
+    lines += ["]"]
+    if system.record is not None:
+        lines += ["record = [" + ", ".join(f'"{r}"' for r in system.record) + "]"]
+    lines += ["", "[experiment]", f"start = {exp.start!r}", f"stop = {exp.stop!r}", f"step = {exp.step!r}",
+              f'algorithm = "{exp.algorithm}"']
+    if exp.order is not None:
+        lines += ["order = [" + ", ".join(f'"{n}"' for n in exp.order) + "]"]
     for c in system.components:
         rel = os.path.relpath(Path(c.fmu).resolve(), path.parent.resolve())
         lines += ["", f"[components.{c.name}]", f'fmu = "{rel}"', f"[components.{c.name}.parameters]"]
-        for k, v in c.parameters.items():
-            val = ("true" if v else "false") if isinstance(v, bool) else repr(v)
-            lines.append(f'"{k}" = {val}')
+        lines += [f'"{k}" = {_fmt(v)}' for k, v in c.parameters.items()]
     path.write_text("\n".join(lines) + "\n")
     return path
 

@@ -135,3 +135,17 @@ def test_bad_values_fail_before_any_fmu_runs(tmp_path, args, message):
     lines = [ln for ln in p.stderr.strip().splitlines() if ln]
     assert len(lines) == 1 and message in lines[0], p.stderr
     assert not (tmp_path / "fmus").exists() and not (tmp_path / "out").exists()
+
+
+def test_written_system_file_loads_back_identical(tmp_path):
+    """``out/system.toml`` is a faithful copy: connections, record, order and parameters."""
+    from orchestration.case_study import Scenario, scenario_system, write_system_toml
+    from orchestration.system import load_system
+
+    s = (scenario_system(Scenario(noise_std=1e-3, seed=4), "accommodated", tmp_path)
+         .with_record(["plant.y[1]", "uio.gamma_hat[2]"]).with_experiment(order=("plant", "uio", "ctrl")))
+    back = load_system(write_system_toml(s, tmp_path / "system.toml"))
+    assert back.connections == s.connections and back.record == s.record
+    assert back.experiment == s.experiment
+    assert {c.name: dict(c.parameters) for c in back.components} == {c.name: dict(c.parameters) for c in s.components}
+    assert all(Path(b.fmu).resolve() == Path(c.fmu).resolve() for b, c in zip(back.components, s.components))
