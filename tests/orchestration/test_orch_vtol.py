@@ -37,3 +37,70 @@ def test_libcosim_matches_master_jacobi(vtol, tmp_path):
         np.testing.assert_allclose(theirs[v], ours[v][1:], rtol=0, atol=1e-9, err_msg=v)
     # the scenario really happened in both: fault isolated and accommodated
     assert theirs["ctrl.mode"][-1] == 1.0 and abs(theirs["uio.gamma_hat[2]"][-1] - 0.7) < 7e-3
+
+
+# --------------------------------------------------------------------------- swaps
+SWAP_STOP = 3.0
+
+
+def _ours(built_fmus, variant):
+    sc = Scenario(stop=SWAP_STOP)
+    return scenario_system(sc, variant, built_fmus["VtolPlant"].parent)
+
+
+def _rename(system, mapping: dict[str, str], drop=()):
+    """The same connections with endpoints renamed; those touching ``drop`` removed."""
+    conns = []
+    for c in system.connections:
+        src, dst = f"{c.src}.{c.src_var}", f"{c.dst}.{c.dst_var}"
+        if src in drop or dst in drop:
+            continue
+        conns.append(f"{mapping.get(src, src)} -> {mapping.get(dst, dst)}")
+    return system.with_connections(conns)
+
+
+def test_swap_plant_for_a_native_third_party_plant(built_fmus, fmus):
+    """(a) The VTOL loop with a native C plant (other names, no pythonfmu): same diagnosis and control.
+
+    The C plant steps x+ = Ad x + Bd (1 - loss) u with the exact ZOH matrices of the paper's plant
+    before and after the disturbance onset (d = 0.5 x2 + 0.2 x3 makes A + D K from 1 s), so the
+    loop must reproduce the run with our VtolPlant to round-off (1e-9 over 3000 steps).
+    """
+    from components.lti import vtol_system, zoh
+
+    s, h = vtol_system(), 1e-3
+    Ad0, Bd0 = zoh(s.A, s.B, h)
+    Ad1, Bd1 = zoh(s.A + s.D @ np.array([[0.0, 0.5, 0.2, 0.0]]), s.B, h)
+    params = {"Ad0": Ad0.tolist(), "Bd0": Bd0.tolist(), "Ad1": Ad1.tolist(), "Bd1": Bd1.tolist(),
+              "C": s.C.tolist(), "t_switch": 1.0, "loss_0": 0.0, "loss_1": 0.7, "loss_t": 2.0}
+    ours = _ours(built_fmus, "accommodated")
+    mapping = {**{f"plant.y[{i + 1}]": f"plant.meas_{i}" for i in range(4)},
+               **{f"plant.u[{j + 1}]": f"plant.act_cmd_{j}" for j in range(2)},
+               **{f"plant.gamma[{j + 1}]": f"plant.loss_out_{j}" for j in range(2)}}
+    swapped = _rename(ours.with_component("plant", fmu=fmus["ftcfix_cvtol"], parameters=params), mapping)
+    compare = ["uio.x_hat[1]", "uio.x_hat[2]", "uio.x_hat[3]", "uio.x_hat[4]", "uio.gamma_hat[2]",
+               "uio.r_norm[1]", "uio.r_norm[2]", "ctrl.u[1]", "ctrl.u[2]", "ctrl.mode"]
+    a = run(ours.with_record(compare))
+    b = run(swapped.with_record(compare))
+    for v in compare:
+        np.testing.assert_allclose(b[v], a[v], rtol=0, atol=1e-9, err_msg=v)
+    assert b["ctrl.mode"][-1] == 1.0 and abs(b["uio.gamma_hat[2]"][-1] - 0.7) < 1e-6
+
+
+def test_swap_controller_for_plain_state_feedback(built_fmus, fmus):
+    """(b) Our controller replaced by a plain u = g - K xh FMU: the loop is then the unaccommodated one."""
+    from components.pim import PAPER_E, PAPER_KN
+
+    ours = _ours(built_fmus, "faulty")  # activation 'never': our controller stays at eq. (28)
+    params = {**{f"K_{i + 1}{j + 1}": float(PAPER_KN[i, j]) for i in range(2) for j in range(4)},
+              **{f"g_{i + 1}": float(PAPER_E[i]) for i in range(2)}}
+    mapping = {**{f"ctrl.x_hat[{i + 1}]": f"ctrl.xh_{i + 1}" for i in range(4)},
+               **{f"ctrl.u[{j + 1}]": f"ctrl.cmd_{j + 1}" for j in range(2)}}
+    drop = {f"ctrl.{v}[{j + 1}]" for v in ("gamma_hat", "alarm", "gamma_true") for j in range(2)}
+    swapped = _rename(ours.with_component("ctrl", fmu=fmus["ftcfix_vtolfb"], parameters=params), mapping, drop)
+    compare = ["plant.x[1]", "plant.x[2]", "plant.x[3]", "plant.x[4]", "uio.gamma_hat[2]"]
+    a = run(ours.with_record(compare))
+    b = run(swapped.with_record(compare))
+    for v in compare:
+        np.testing.assert_allclose(b[v], a[v], rtol=0, atol=1e-9, err_msg=v)
+    assert b["uio.gamma_hat[2]"][-1] == pytest.approx(0.7, abs=1e-6)  # diagnosis still works
