@@ -1,10 +1,10 @@
-"""Our three FMUs in another FMI tool: libcosimpy (OSP libcosim) on the exported .ssp.
+"""Our three FMUs in other runners, and third-party FMUs swapped into our loop.
 
-libcosim's fixed-step algorithm is Jacobi, so it is compared with our
-master's Jacobi run.  (The fmutool container of these three pythonfmu FMUs
-aborts the Python process when stepped under fmpy here; it is tested on the
-fixture FMUs in test_orch_exchange.py only.)  Paper
-scenario shortened to 2.5 s (disturbance at 1 s, fault at 2 s) for run time.
+* libcosimpy (OSP libcosim) runs the exported .ssp; its fixed-step algorithm is Jacobi, so
+  it is compared with our master's Jacobi run, over the full paper scenario (0..7 s).
+* The fmu-manipulation-toolbox container of the three FMUs, under fmpy.simulate_fmu (Jacobi).
+* Swaps: a native C plant with other variable names, and a plain state-feedback controller,
+  replace ours by editing the system only.
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ VARS = ["plant.x[1]", "plant.x[2]", "plant.x[3]", "plant.x[4]", "uio.gamma_hat[2
 @pytest.fixture(scope="module")
 def vtol(built_fmus):
     d = built_fmus["VtolPlant"].parent
-    sc = Scenario(stop=2.5, algorithm="jacobi")
+    sc = Scenario(stop=7.0, algorithm="jacobi")
     system = scenario_system(sc, "accommodated", d).with_record(VARS)
     return system, run(system)
 
@@ -30,7 +30,7 @@ def vtol(built_fmus):
 def test_libcosim_matches_master_jacobi(vtol, tmp_path):
     system, ours = vtol
     ssp = export_ssp(system, tmp_path / "vtol.ssp")
-    theirs = run_ssp_libcosim(ssp, 2.5, 1e-3, VARS)
+    theirs = run_ssp_libcosim(ssp, 7.0, 1e-3, VARS)
     assert len(theirs) == len(ours) - 1  # libcosim has no t0 row
     np.testing.assert_allclose(theirs["time"], ours["time"][1:], atol=1e-12)
     for v in VARS:
@@ -104,3 +104,32 @@ def test_swap_controller_for_plain_state_feedback(built_fmus, fmus):
     for v in compare:
         np.testing.assert_allclose(b[v], a[v], rtol=0, atol=1e-9, err_msg=v)
     assert b["uio.gamma_hat[2]"][-1] == pytest.approx(0.7, abs=1e-6)  # diagnosis still works
+
+
+def test_container_matches_master_jacobi(vtol, tmp_path):
+    """The whole architecture as one FMU (fmu-manipulation-toolbox container) under fmpy.simulate_fmu.
+
+    The container's default mode is Jacobi-like, so it is compared with our master's Jacobi run.
+    It runs in a fresh interpreter: in a process where other pythonfmu FMUs already ran (and
+    their unpacked folders, which ``pythonfmu`` was imported from, were deleted) the container's
+    embedded pythonfmu FMUs crash the process; alone, as a user imports it, it runs.
+    """
+    import subprocess
+    import sys
+
+    from orchestration.container import export_container
+
+    system, ours = vtol
+    fmu = export_container(system, tmp_path / "vtol_container.fmu", algorithm="jacobi")
+    wanted = ["plant.x[1]", "plant.x[2]", "uio.gamma_hat[2]", "ctrl.u[2]", "ctrl.mode"]
+    out = tmp_path / "container.npy"
+    child = ("import sys, numpy as np; from fmpy import simulate_fmu; "
+             f"r = simulate_fmu({str(fmu)!r}, stop_time=7.0, step_size=1e-3, output_interval=1e-3, "
+             f"output={wanted!r}); np.save({str(out)!r}, np.column_stack([r[n] for n in {wanted!r}]))")
+    p = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    res = np.load(out)
+    assert len(res) == len(ours)
+    for j, n in enumerate(wanted):
+        np.testing.assert_allclose(res[:, j], ours[n], rtol=0, atol=1e-9, err_msg=n)
+    assert res[-1, wanted.index("ctrl.mode")] == 1.0
