@@ -28,6 +28,8 @@ def main(argv=None) -> int:
     ap.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"])
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--no-libcosim", action="store_true")
+    ap.add_argument("--core", action="store_true",
+                    help="also time the paper scenario in-process on the core library (no FMI)")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     m = Master(args.system, algorithm=args.algorithm)
@@ -57,6 +59,18 @@ def main(argv=None) -> int:
                 best = min(best, time.perf_counter() - t)
         print(f"libcosimpy wall / step  : {best / n * 1e6:9.2f} us  (incl. load and per-step "
               f"last-value reads of {len(names)} variables from Python)")
+        print(f"libcosimpy / our master : {best / n / wall:9.2f} x  (target >= 3)")
+    if args.core:
+        from components.closed_loop import paper_closed_loop
+
+        best = float("inf")
+        for _ in range(max(1, args.repeat // 2)):
+            t = time.perf_counter()
+            paper_closed_loop(7.0, h=1e-3)
+            best = min(best, time.perf_counter() - t)
+        core = best / 7000
+        print(f"core loop, no FMI / step: {core * 1e6:9.2f} us  (paper scenario; our master is "
+              f"{wall / core:.2f} x that)")
     return 0
 
 
