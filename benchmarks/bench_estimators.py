@@ -27,8 +27,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from components.closed_loop import paper_closed_loop, settling_time  # noqa: E402
-from components.diagnosis import ESTIMATORS, DiagnoserConfig  # noqa: E402
+from ftcfmu.components.closed_loop import paper_closed_loop, settling_time  # noqa: E402
+from ftcfmu.components.diagnosis import ESTIMATORS, DiagnoserConfig  # noqa: E402
 
 H, STOP, T_F, GAMMA = 1e-3, 4.0, 2.0, 0.7
 NOISE = 1e-3

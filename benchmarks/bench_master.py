@@ -18,8 +18,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from orchestration.master import Master  # noqa: E402
-from orchestration.ssp import export_ssp, run_ssp_libcosim  # noqa: E402
+from ftcfmu.orchestration.master import Master  # noqa: E402
+from ftcfmu.orchestration.ssp import export_ssp, run_ssp_libcosim  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -61,7 +61,7 @@ def main(argv=None) -> int:
               f"last-value reads of {len(names)} variables from Python)")
         print(f"libcosimpy / our master : {best / n / wall:9.2f} x  (target >= 3)")
     if args.core:
-        from components.closed_loop import paper_closed_loop
+        from ftcfmu.components.closed_loop import paper_closed_loop
 
         best = float("inf")
         for _ in range(max(1, args.repeat // 2)):

@@ -18,8 +18,8 @@ import argparse
 
 import numpy as np
 
-from components.closed_loop import paper_closed_loop
-from components.diagnosis import DiagnoserConfig
+from ftcfmu.components.closed_loop import paper_closed_loop
+from ftcfmu.components.diagnosis import DiagnoserConfig
 
 
 def run(seed, fault, thr, a, stop):

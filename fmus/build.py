@@ -49,6 +49,10 @@ REPO = Path(__file__).resolve().parents[1]
 FMUS_DIR = REPO / "fmus"
 CORE_DIR = REPO / "components"
 SUPPORT_FILE = FMUS_DIR / "fmi_support.py"
+#: Import names of the core and of the support module in the installed package.
+CORE_NAME = "ftcfmu.components"
+SUPPORT_PACKAGE = "ftcfmu.fmus"
+SUPPORT_MODULE = SUPPORT_PACKAGE + ".fmi_support"
 #: Slave scripts built by :func:`build_all` (relative to ``fmus/``).
 FMU_SCRIPTS: tuple[str, ...] = (
     "ftcfmu_vtol_plant.py",
@@ -124,13 +128,13 @@ def source_hash(script: Path, core_package: Path = CORE_DIR) -> str:
 def _map_module(name: str, core_name: str, pkg: str) -> str | None:
     if name == core_name or name.startswith(core_name + "."):
         return pkg + name[len(core_name):]
-    if name == "fmus.fmi_support" or name.startswith("fmus.fmi_support."):
-        return pkg + name[len("fmus"):]
+    if name == SUPPORT_MODULE or name.startswith(SUPPORT_MODULE + "."):
+        return pkg + name[len(SUPPORT_PACKAGE):]
     return None
 
 
 def rewrite_imports(source: str, *, core_name: str, vendored: str, filename: str = "<script>",
-                    forbidden: Sequence[str] = ("fmus", "orchestration", "tests")) -> str:
+                    forbidden: Sequence[str] = ("ftcfmu", "fmus", "orchestration", "tests")) -> str:
     """Rewrite absolute imports of the core and of ``fmus.fmi_support``.
 
     Handled forms (``C`` = ``core_name``, ``V`` = ``vendored``)::
@@ -140,9 +144,9 @@ def rewrite_imports(source: str, *, core_name: str, vendored: str, filename: str
         import C.x as y            -> import V.x as y
         import C                   -> import V as C
         import C.x                 -> import V.x; import V as C
-        from fmus.fmi_support import a   -> from V.fmi_support import a
-        from fmus import fmi_support     -> from V import fmi_support
-        import fmus.fmi_support as fs    -> import V.fmi_support as fs
+        from ftcfmu.fmus.fmi_support import a   -> from V.fmi_support import a
+        from ftcfmu.fmus import fmi_support     -> from V import fmi_support
+        import ftcfmu.fmus.fmi_support as fs    -> import V.fmi_support as fs
 
     Parameters
     ----------
@@ -185,9 +189,9 @@ def rewrite_imports(source: str, *, core_name: str, vendored: str, filename: str
             mapped = _map_module(node.module, core_name, vendored)
             if mapped is not None:
                 new = [ast.unparse(ast.ImportFrom(module=mapped, names=node.names, level=0))]
-            elif node.module == "fmus" and any(a.name == "fmi_support" for a in node.names):
+            elif node.module == SUPPORT_PACKAGE and any(a.name == "fmi_support" for a in node.names):
                 if any(a.name != "fmi_support" for a in node.names):
-                    raise FmuBuildError(f"{where(node)}: 'from fmus import ...' may only import "
+                    raise FmuBuildError(f"{where(node)}: 'from {SUPPORT_PACKAGE} import ...' may only import "
                                         "fmi_support (other fmus modules are not vendored)")
                 new = [ast.unparse(ast.ImportFrom(module=vendored, names=node.names, level=0))]
         elif isinstance(node, ast.Import):
@@ -204,7 +208,7 @@ def rewrite_imports(source: str, *, core_name: str, vendored: str, filename: str
                     if "." in core_name:
                         raise FmuBuildError(f"{where(node)}: use 'import {a.name} as NAME'")
                     parts.append(f"import {mapped} as {core_name}")
-                elif "." not in core_name and not a.name.startswith("fmus."):
+                elif "." not in core_name and not a.name.startswith(SUPPORT_PACKAGE + "."):
                     parts.append(f"import {mapped}; import {vendored} as {core_name}")
                 else:
                     raise FmuBuildError(f"{where(node)}: 'import {a.name}' cannot be vendored; "
@@ -231,7 +235,7 @@ def rewrite_imports(source: str, *, core_name: str, vendored: str, filename: str
         for n in names:
             if n.split(".")[0] in bad:
                 raise FmuBuildError(f"{filename}:{node.lineno}: import of {n!r} is not vendored "
-                                    "into the FMU (only the core package and fmus.fmi_support are)")
+                                    "into the FMU (only the core package and ftcfmu.fmus.fmi_support are)")
     return source
 
 
@@ -252,7 +256,7 @@ def _stage(script: Path, stage: Path, core_package: Path, core_name: str) -> tup
         dst = pkg_dir / rel
         dst.parent.mkdir(parents=True, exist_ok=True)
         dst.write_text(rewrite_imports(src.read_text(), core_name=core_name, vendored=vendored,
-                                       filename=str(src), forbidden=("fmus", "orchestration")))
+                                       filename=str(src), forbidden=("ftcfmu", "fmus", "orchestration")))
     for d in [pkg_dir, *[p for p in pkg_dir.rglob("*") if p.is_dir()]]:
         (d / "__init__.py").touch(exist_ok=True)
     (pkg_dir / "fmi_support.py").write_text(SUPPORT_FILE.read_text())
@@ -450,7 +454,7 @@ def build_fmu(script: Path, out_dir: Path, *, model_name: str | None = None,
     script = Path(script).resolve()
     out_dir = Path(out_dir)
     core_package = Path(core_package).resolve()
-    core_name = core_import_name or core_package.name
+    core_name = core_import_name or (CORE_NAME if core_package == CORE_DIR else core_package.name)
     if not script.is_file():
         raise FmuBuildError(f"slave script {script} does not exist")
     out_dir.mkdir(parents=True, exist_ok=True)

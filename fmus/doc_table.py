@@ -2,10 +2,10 @@
 
 Usage::
 
-    python -m fmus.doc_table [--compact] [FMU_OR_DIR ...]
+    python -m ftcfmu.fmus.doc_table [--compact] [FMU_OR_DIR ...]
 
 Without arguments the three FMUs are built into a temporary directory first
-(:func:`fmus.build.build_all`).  ``--compact`` folds the elements of a vector
+(:func:`ftcfmu.fmus.build.build_all`).  ``--compact`` folds the elements of a vector
 or matrix (``A[1,1]`` .. ``A[4,4]``) into one row when they share causality,
 variability and unit; the start column then lists the values row-major.
 """
@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         if ns.fmus:
             paths = _fmus(ns.fmus)
         else:
-            from fmus.build import build_all
+            from ftcfmu.fmus.build import build_all
             import contextlib
             with contextlib.redirect_stdout(sys.stderr):
                 paths = build_all(Path(tmp))

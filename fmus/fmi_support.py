@@ -1,6 +1,6 @@
 """Helpers for declaring pythonfmu slave variables in one line each.
 
-This module travels *inside* every FMU (vendored by :mod:`fmus.build` under a
+This module travels *inside* every FMU (vendored by :mod:`ftcfmu.fmus.build` under a
 unique package name), so it may import only the standard library, numpy and
 pythonfmu.
 
@@ -169,7 +169,7 @@ def real(
         FMI ``initial``; leave ``None`` for outputs (=calculated, the build
         lists them in ``InitialUnknowns``).
     unit : str, optional
-        Unit name, must be known to :data:`fmus.build.UNITS` (``"m/s"``,
+        Unit name, must be known to :data:`ftcfmu.fmus.build.UNITS` (``"m/s"``,
         ``"rad/s"``, ``"rad"``, ``"s"``, ``"1"``, ...).
     description : str, optional
     getter, setter : callable, optional

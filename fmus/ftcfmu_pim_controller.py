@@ -1,6 +1,6 @@
 """PimController FMU: Pseudo-Inverse Method accommodation (eq. 3-5, 25-26) and its activation.
 
-Thin adapter over :class:`components.pim.Accommodator` (all maths in the core).
+Thin adapter over :class:`ftcfmu.components.pim.Accommodator` (all maths in the core).
 ``u = G e - K x_hat`` with the gains in force: direct feedthrough on
 ``x_hat``.  ``do_step(t, h)`` updates the activation test and, once active,
 the gains from ``gamma_hat`` and the isolation signal ``alarm`` at ``t``
@@ -12,13 +12,13 @@ from __future__ import annotations
 import numpy as np
 from pythonfmu.enums import Fmi2Status
 
-from components.lti import LTISystem, ModelError, vtol_system
-from components.pim import (ACTIVATION_TESTS, PAPER_E, PAPER_KN, Accommodator, ActivationConfig, PimDesign,
+from ftcfmu.components.lti import LTISystem, ModelError, vtol_system
+from ftcfmu.components.pim import (ACTIVATION_TESTS, PAPER_E, PAPER_KN, Accommodator, ActivationConfig, PimDesign,
                             ReferenceModel, paper_reference_model)
 # Every FMU vendors the same core under the same name: import all of it now, so that an FMU
 # loaded later in this interpreter never needs a module from an extraction dir the importer
 # may have deleted since (fmpy.simulate_fmu removes it).
-from fmus.fmi_support import FtcSlave, integer, real, real_matrix, real_vector
+from ftcfmu.fmus.fmi_support import FtcSlave, integer, real, real_matrix, real_vector
 
 _VTOL = vtol_system()
 N, P = _VTOL.n, _VTOL.p

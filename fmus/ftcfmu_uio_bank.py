@@ -1,6 +1,6 @@
 """UioBank FMU: dedicated UIO bank, full UIO, fault and loss-of-effectiveness estimation.
 
-Thin adapter over :class:`components.diagnosis.Diagnoser` (all maths in the
+Thin adapter over :class:`ftcfmu.components.diagnosis.Diagnoser` (all maths in the
 core).  At a communication point ``t_k`` with inputs ``y_k`` (measurement) and
 ``u_k`` (the control applied over ``[t_k, t_k + h)``):
 
@@ -19,15 +19,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from components.diagnosis import Diagnoser, DiagnoserConfig
-from components.lti import LTISystem, ModelError, vtol_system
-from components.uio import UIOExistenceError
+from ftcfmu.components.diagnosis import Diagnoser, DiagnoserConfig
+from ftcfmu.components.lti import LTISystem, ModelError, vtol_system
+from ftcfmu.components.uio import UIOExistenceError
 from pythonfmu.enums import Fmi2Status
 
 # Every FMU vendors the same core under the same name: import all of it now, so that an FMU
 # loaded later in this interpreter never needs a module from an extraction dir the importer
 # may have deleted since (fmpy.simulate_fmu removes it).
-from fmus.fmi_support import FtcSlave, integer, real, real_matrix, real_vector
+from ftcfmu.fmus.fmi_support import FtcSlave, integer, real, real_matrix, real_vector
 
 _VTOL = vtol_system()
 N, P, M, L = _VTOL.n, _VTOL.p, _VTOL.m, _VTOL.l

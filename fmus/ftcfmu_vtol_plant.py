@@ -1,12 +1,12 @@
 """VtolPlant FMU: the faulty, disturbed VTOL plant of eq. (8) with exact ZOH stepping.
 
-Thin adapter over :class:`components.plant.DiscretePlant` (all maths in the
+Thin adapter over :class:`ftcfmu.components.plant.DiscretePlant` (all maths in the
 core).  Over ``[t, t + h]`` the input ``u`` is held; ``do_step`` advances the
 true state exactly (``DiscretePlant.step``), then draws one measurement-noise
 sample for the new communication point, so that the outputs at ``t + h`` are
 ``y = C x(t + h) + v_{k+1}``.  After initialisation the outputs are those of
 ``t0``: ``y = C x0 + v_0`` (noise sample 0), as in
-:func:`components.closed_loop.simulate_closed_loop`.
+:func:`ftcfmu.components.closed_loop.simulate_closed_loop`.
 
 No output has direct feedthrough.  Hidden state (true ``x``, the current
 noise sample, the noise generator's bit-generator state) is part of the FMU
@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from components.lti import LTISystem, ModelError, vtol_system
-from components.plant import ActuatorFault, DiscretePlant, Disturbance, PlantConfig
+from ftcfmu.components.lti import LTISystem, ModelError, vtol_system
+from ftcfmu.components.plant import ActuatorFault, DiscretePlant, Disturbance, PlantConfig
 # Every FMU vendors the same core under the same name: import all of it now, so that an FMU
 # loaded later in this interpreter never needs a module from an extraction dir the importer
 # may have deleted since (fmpy.simulate_fmu removes it).
-from fmus.fmi_support import FtcSlave, boolean, integer, real, real_matrix, real_vector
+from ftcfmu.fmus.fmi_support import FtcSlave, boolean, integer, real, real_matrix, real_vector
 
 _VTOL = vtol_system()
 N, P, M, L = _VTOL.n, _VTOL.p, _VTOL.m, _VTOL.l  # 4 states, 2 actuators, 4 outputs, 1 disturbance

@@ -18,7 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
-from components.closed_loop import settling_time
+from ftcfmu.components.closed_loop import settling_time
 
 from .system import Component, Connection, Experiment, System
 
@@ -185,7 +185,7 @@ def write_system_toml(system: System, path: Path) -> Path:
 # --------------------------------------------------------------------------- runs
 def ensure_fmus(fmu_dir: Path) -> None:
     """Build the three FMUs into ``fmu_dir`` if missing or stale."""
-    from fmus.build import build_all, is_stale
+    from ftcfmu.fmus.build import build_all, is_stale
 
     if is_stale(fmu_dir):
         print(f"building FMUs into {fmu_dir}/ ...", flush=True)

@@ -1,10 +1,10 @@
-"""Static checks of a :class:`~orchestration.system.System` against its FMUs.
+"""Static checks of a :class:`~ftcfmu.orchestration.system.System` against its FMUs.
 
 :func:`check_system` reads every model description once and returns a
 :class:`CheckedSystem` the master runs from.  Errors raise
-:class:`~orchestration.system.SystemFileError` (file, component, variable);
+:class:`~ftcfmu.orchestration.system.SystemFileError` (file, component, variable);
 unit mismatches and unconnected inputs are reported as one
-:class:`~orchestration.system.SystemFileWarning` each kind.
+:class:`~ftcfmu.orchestration.system.SystemFileWarning` each kind.
 """
 
 from __future__ import annotations

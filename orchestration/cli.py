@@ -27,7 +27,7 @@ __all__ = ["main"]
 
 
 def _default_system():
-    mod = importlib.import_module("orchestration.case_study")
+    mod = importlib.import_module("ftcfmu.orchestration.case_study")
     return mod.default_system()
 
 
@@ -69,7 +69,7 @@ def _main(argv: Sequence[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     ap = _parser()
     if argv[:1] == ["run"] and not any(a == "--system" or a.startswith("--system=") for a in argv):
-        mod = importlib.import_module("orchestration.case_study")
+        mod = importlib.import_module("ftcfmu.orchestration.case_study")
         return int(mod.main(argv[1:]) or 0)
     args = ap.parse_args(argv)
     if args.command == "run":
@@ -79,7 +79,7 @@ def _main(argv: Sequence[str] | None) -> int:
         res = run(system, algorithm=args.algorithm, out_dir=out)
         print(f"{len(res)} rows, {len(res.dtype.names) - 1} variables -> {out / 'results.csv'}")
     elif args.command == "build":
-        mod = importlib.import_module("fmus.build")
+        mod = importlib.import_module("ftcfmu.fmus.build")
         result = mod.build_all(args.out) if args.out is not None else mod.build_all()
         if result is not None:
             print(result)

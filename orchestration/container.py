@@ -9,7 +9,7 @@ the previous ones (Gauss-Seidel).  At initialization it propagates the links
 in topological order.  :func:`export_container` therefore maps
 ``"jacobi"`` to the default mode and ``"gauss-seidel"`` to sequential mode
 with the FMUs listed in our Gauss-Seidel order, so the container reproduces
-:func:`orchestration.master.run` for the same algorithm.
+:func:`ftcfmu.orchestration.master.run` for the same algorithm.
 
 Every recorded variable is readable by the name ``component.variable``: the
 container names the source of each link that way (a local variable) and the

@@ -10,7 +10,7 @@ its input, and all FMUs exit initialization mode.
 
 *Gauss-Seidel* (``"gauss-seidel"``, sampled-data semantics): at each
 communication point ``t_k`` the FMUs are visited in the order of
-:func:`~orchestration.checks.gauss_seidel_order` (a topological order of the
+:func:`~ftcfmu.orchestration.checks.gauss_seidel_order` (a topological order of the
 *direct-feedthrough* graph: a connection counts only when it ends at an input
 that some output of its FMU depends on).  Each sets its connected inputs from
 the latest values and, if it has feedthrough outputs, reads them again, so
@@ -20,7 +20,7 @@ comes later in the order (the loop-breaking ones, e.g. the plant's ``u``)
 are set once more; then row ``k`` is recorded and every FMU steps from
 ``t_k`` with inputs that all belong to ``t_k``.  After the steps all outputs
 are read.  This is the semantics of a sampled-data control loop, and of
-:func:`components.closed_loop.simulate_closed_loop`.
+:func:`ftcfmu.components.closed_loop.simulate_closed_loop`.
 
 *Jacobi* (``"jacobi"``): at macro step ``k`` every FMU sets its inputs from
 the outputs read after the previous steps, then every FMU steps, then all
@@ -479,7 +479,7 @@ def run(system: System | str | Path, algorithm: str | None = None, out_dir: str 
     Parameters
     ----------
     system : System or path
-        In-memory :class:`~orchestration.system.System`, ``.toml`` system file or ``.ssp``.
+        In-memory :class:`~ftcfmu.orchestration.system.System`, ``.toml`` system file or ``.ssp``.
     algorithm : {"gauss-seidel", "jacobi"}, optional
         Overrides the system's experiment algorithm.
     out_dir : path, optional

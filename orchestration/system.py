@@ -38,7 +38,7 @@ Variable names may contain dots and brackets: the component name is the text
 before the first dot.  ``name``, ``connections`` and ``record`` are top-level
 keys, so in TOML they must come before the first ``[table]``.
 
-Checks (see :func:`orchestration.checks.check_system`) run before every
+Checks (see :func:`ftcfmu.orchestration.checks.check_system`) run before every
 simulation and raise :class:`SystemFileError` naming the file, the component
 and the variable.
 
@@ -343,7 +343,7 @@ def load_system(path: str | Path) -> System:
     Parameters
     ----------
     path : str or Path
-        ``*.toml`` system file, or ``*.ssp`` (see :mod:`orchestration.ssp`).
+        ``*.toml`` system file, or ``*.ssp`` (see :mod:`ftcfmu.orchestration.ssp`).
 
     Returns
     -------
@@ -353,7 +353,7 @@ def load_system(path: str | Path) -> System:
     ------
     SystemFileError
         Unreadable file or schema error (variable-level checks happen in
-        :func:`orchestration.checks.check_system`).
+        :func:`ftcfmu.orchestration.checks.check_system`).
     """
     path = Path(path)
     if not path.is_file():

@@ -5,14 +5,14 @@ from pathlib import Path
 
 import pytest
 
-from fmus.build import build_all
+from ftcfmu.fmus.build import build_all
 
 FTCFMU_NAMES = ("VtolPlant", "UioBank", "PimController")
 
 
 @pytest.fixture(scope="session")
 def built_fmus(tmp_path_factory) -> dict[str, Path]:
-    """``{model name: .fmu}`` for the three ftcfmu FMUs, built once by :func:`fmus.build.build_all`."""
+    """``{model name: .fmu}`` for the three ftcfmu FMUs, built once by :func:`ftcfmu.fmus.build.build_all`."""
     paths = build_all(tmp_path_factory.mktemp("ftcfmu_fmus"))
     out = {p.stem: p for p in paths}
     assert set(out) == set(FTCFMU_NAMES), out

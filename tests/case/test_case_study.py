@@ -24,7 +24,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 ROOT = Path(__file__).resolve().parents[2]
-FTCFMU = [sys.executable, "-m", "orchestration.cli"]
+FTCFMU = [sys.executable, "-m", "ftcfmu.orchestration.cli"]
 
 # Section 4, retyped from the paper.
 A = np.array([[-0.0366, 0.0271, 0.0188, -0.4555], [0.0482, -1.01, 0.0024, -4.0208],
@@ -139,8 +139,8 @@ def test_bad_values_fail_before_any_fmu_runs(tmp_path, args, message):
 
 def test_written_system_file_loads_back_identical(tmp_path):
     """``out/system.toml`` is a faithful copy: connections, record, order and parameters."""
-    from orchestration.case_study import Scenario, scenario_system, write_system_toml
-    from orchestration.system import load_system
+    from ftcfmu.orchestration.case_study import Scenario, scenario_system, write_system_toml
+    from ftcfmu.orchestration.system import load_system
 
     s = (scenario_system(Scenario(noise_std=1e-3, seed=4), "accommodated", tmp_path)
          .with_record(["plant.y[1]", "uio.gamma_hat[2]"]).with_experiment(order=("plant", "uio", "ctrl")))

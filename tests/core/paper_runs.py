@@ -1,8 +1,8 @@
 """Helpers shared by the core tests: the paper scenario run and the settling time."""
 import numpy as np
 
-from components import closed_loop
-from components.diagnosis import DiagnoserConfig
+from ftcfmu.components import closed_loop
+from ftcfmu.components.diagnosis import DiagnoserConfig
 
 H = 1e-3
 STOP = 4.0

@@ -3,12 +3,12 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_continuous_are
 
-from components.closed_loop import simulate_closed_loop
-from components.diagnosis import Diagnoser, DiagnoserConfig
-from components.lti import LTISystem, ModelError, vtol_system
-from components.pim import Accommodator, ActivationConfig, PimDesign, ReferenceModel
-from components.plant import ActuatorFault, DiscretePlant, Disturbance, PlantConfig
-from components.uio import UIOExistenceError
+from ftcfmu.components.closed_loop import simulate_closed_loop
+from ftcfmu.components.diagnosis import Diagnoser, DiagnoserConfig
+from ftcfmu.components.lti import LTISystem, ModelError, vtol_system
+from ftcfmu.components.pim import Accommodator, ActivationConfig, PimDesign, ReferenceModel
+from ftcfmu.components.plant import ActuatorFault, DiscretePlant, Disturbance, PlantConfig
+from ftcfmu.components.uio import UIOExistenceError
 
 from paper_runs import FAULT_T, H, settling_time
 

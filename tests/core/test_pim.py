@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from components.lti import ModelError, vtol_system
-from components.pim import (PAPER_E, PAPER_KN, Accommodator, Activation, ActivationConfig, PimDesign,
+from ftcfmu.components.lti import ModelError, vtol_system
+from ftcfmu.components.pim import (PAPER_E, PAPER_KN, Accommodator, Activation, ActivationConfig, PimDesign,
                             ReferenceModel, nominal_gains, paper_reference_model, reconfigure)
 
 EQ27_EIGS = np.array([-0.8278, -1.0105 + 1.5147j, -1.0105 - 1.5147j, -2.5513])

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from components.lti import LTISystem, ModelError, vtol_system, zoh
-from components.plant import ActuatorFault, DiscretePlant, Disturbance, PlantConfig, paper_disturbance, paper_fault
+from ftcfmu.components.lti import LTISystem, ModelError, vtol_system, zoh
+from ftcfmu.components.plant import ActuatorFault, DiscretePlant, Disturbance, PlantConfig, paper_disturbance, paper_fault
 
 
 def test_vtol_as_printed():

@@ -3,8 +3,8 @@ structure of the paper's full observer, corrected eq. 23, existence conditions."
 import numpy as np
 import pytest
 
-from components.lti import LTISystem, vtol_system
-from components.uio import (UIOExistenceError, design_bank, design_full_uio, design_uio,
+from ftcfmu.components.lti import LTISystem, vtol_system
+from ftcfmu.components.uio import (UIOExistenceError, design_bank, design_full_uio, design_uio,
                             discretise_inputs)
 
 H = 1e-3
@@ -94,8 +94,8 @@ def test_full_observer_residual_blind_to_faults(act):
     disturbance; the observer starts with a wrong state so the residual is non-zero
     until the error has decayed (pole -20).
     """
-    from components.pim import PAPER_E, PAPER_KN
-    from components.plant import DiscretePlant, PlantConfig, paper_fault
+    from ftcfmu.components.pim import PAPER_E, PAPER_KN
+    from ftcfmu.components.plant import DiscretePlant, PlantConfig, paper_fault
     s = vtol_system()
     plant = DiscretePlant(PlantConfig(s, faults=(paper_fault(actuator=act),)))
     x, ys, us = np.zeros(s.n), [], []

@@ -16,7 +16,7 @@ from fmpy import read_model_description, simulate_fmu
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
-from fmus.build import (FmuBuildError, build_all, build_fmu, is_stale, read_build_info,
+from ftcfmu.fmus.build import (FmuBuildError, build_all, build_fmu, is_stale, read_build_info,
                         rewrite_imports)
 
 TOY_DIR = Path(__file__).parent / "toy"
@@ -95,8 +95,8 @@ def _run(s: FMU2Slave, vr: dict[str, int], k0: int, k1: int) -> np.ndarray:
 def test_rewrite_imports_forms():
     src = ("from components.uio import Bank\nfrom components import plant\n"
            "import components.util as cu\nimport components\n"
-           "from fmus.fmi_support import real\nfrom fmus import fmi_support\n"
-           "import fmus.fmi_support as fs\nimport numpy as np\n")
+           "from ftcfmu.fmus.fmi_support import real\nfrom ftcfmu.fmus import fmi_support\n"
+           "import ftcfmu.fmus.fmi_support as fs\nimport numpy as np\n")
     out = rewrite_imports(src, core_name="components", vendored="ftcfmu_core_x")
     assert out.splitlines() == [
         "from ftcfmu_core_x.uio import Bank", "from ftcfmu_core_x import plant",
@@ -107,7 +107,7 @@ def test_rewrite_imports_forms():
         rewrite_imports("import numpy\nfrom orchestration import cli\n", core_name="components",
                         vendored="v", filename="s.py")
     with pytest.raises(FmuBuildError, match="s.py:1"):
-        rewrite_imports("import fmus.fmi_support\n", core_name="components", vendored="v",
+        rewrite_imports("import ftcfmu.fmus.fmi_support\n", core_name="components", vendored="v",
                         filename="s.py")
 
 
@@ -253,7 +253,7 @@ def test_libcosim_runs_toy(toy_fmu):
 
 
 def test_unexpected_exception_is_logged():
-    from fmus.fmi_support import FtcSlave
+    from ftcfmu.fmus.fmi_support import FtcSlave
 
     class Broken(FtcSlave):
         def do_step(self, current_time, step_size):

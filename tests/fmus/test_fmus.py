@@ -19,11 +19,11 @@ from fmpy import read_model_description, simulate_fmu
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
-from components.closed_loop import simulate_closed_loop
-from components.diagnosis import Diagnoser, DiagnoserConfig
-from components.lti import vtol_system
-from components.pim import PAPER_E, PAPER_KN, Accommodator, ActivationConfig, PimDesign, paper_reference_model
-from components.plant import ActuatorFault, DiscretePlant, PlantConfig, paper_disturbance, paper_fault
+from ftcfmu.components.closed_loop import simulate_closed_loop
+from ftcfmu.components.diagnosis import Diagnoser, DiagnoserConfig
+from ftcfmu.components.lti import vtol_system
+from ftcfmu.components.pim import PAPER_E, PAPER_KN, Accommodator, ActivationConfig, PimDesign, paper_reference_model
+from ftcfmu.components.plant import ActuatorFault, DiscretePlant, PlantConfig, paper_disturbance, paper_fault
 
 H = 1e-3
 STOP = 3.0  # paper scenario: disturbance from 1 s, 70 % loss of actuator 2 from 2 s

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tests.fixtures.build import build_all
-from orchestration.system import SystemFileWarning
+from ftcfmu.orchestration.system import SystemFileWarning
 
 H = 0.01
 AD = np.array([[1.0, H], [0.0, 1.0]])

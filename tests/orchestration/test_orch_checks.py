@@ -5,8 +5,8 @@ import warnings
 
 import pytest
 
-from orchestration.master import Master
-from orchestration.system import SystemFileError, SystemFileWarning, load_system
+from ftcfmu.orchestration.master import Master
+from ftcfmu.orchestration.system import SystemFileError, SystemFileWarning, load_system
 
 from conftest import write_system
 

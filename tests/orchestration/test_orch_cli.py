@@ -6,8 +6,8 @@ import types
 
 import numpy as np
 
-from orchestration.cli import main
-from orchestration.results import read_csv
+from ftcfmu.orchestration.cli import main
+from ftcfmu.orchestration.results import read_csv
 
 from conftest import toy_expected
 
@@ -38,26 +38,26 @@ def test_errors_are_one_line(tmp_path, capsys):
 
 def test_plain_run_delegates_to_case_study(monkeypatch):
     seen = {}
-    fake = types.ModuleType("orchestration.case_study")
+    fake = types.ModuleType("ftcfmu.orchestration.case_study")
     fake.main = lambda argv: seen.setdefault("argv", argv) and 0
-    monkeypatch.setitem(sys.modules, "orchestration.case_study", fake)
+    monkeypatch.setitem(sys.modules, "ftcfmu.orchestration.case_study", fake)
     assert main(["run", "--scenario", "s1", "--out", "x"]) == 0
     assert seen["argv"] == ["--scenario", "s1", "--out", "x"]
 
 
 def test_build_delegates(monkeypatch, tmp_path):
     seen = {}
-    fake = types.ModuleType("fmus.build")
+    fake = types.ModuleType("ftcfmu.fmus.build")
     fake.build_all = lambda out_dir=None: seen.setdefault("out", out_dir)
-    monkeypatch.setitem(sys.modules, "fmus.build", fake)
+    monkeypatch.setitem(sys.modules, "ftcfmu.fmus.build", fake)
     assert main(["build", "--out", str(tmp_path)]) == 0
     assert seen["out"] == str(tmp_path)
 
 
 def test_export_default_system_uses_case_study(monkeypatch, toy_system, tmp_path):
-    from orchestration.system import load_system
-    fake = types.ModuleType("orchestration.case_study")
+    from ftcfmu.orchestration.system import load_system
+    fake = types.ModuleType("ftcfmu.orchestration.case_study")
     fake.default_system = lambda: load_system(toy_system)
-    monkeypatch.setitem(sys.modules, "orchestration.case_study", fake)
+    monkeypatch.setitem(sys.modules, "ftcfmu.orchestration.case_study", fake)
     assert main(["export-ssp", "--out", str(tmp_path / "d.ssp")]) == 0
     assert (tmp_path / "d.ssp").is_file()

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from fmpy.ssp.ssd import read_ssd
 
-from orchestration.container import export_container
-from orchestration.master import run
-from orchestration.ssp import export_ssp, load_ssp, run_ssp_libcosim
-from orchestration.system import SystemFileError, load_system
+from ftcfmu.orchestration.container import export_container
+from ftcfmu.orchestration.master import run
+from ftcfmu.orchestration.ssp import export_ssp, load_ssp, run_ssp_libcosim
+from ftcfmu.orchestration.system import SystemFileError, load_system
 
 from conftest import toy_expected
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestration.master import Master, SimulationError, run
-from orchestration.results import read_csv
-from orchestration.system import load_system
+from ftcfmu.orchestration.master import Master, SimulationError, run
+from ftcfmu.orchestration.results import read_csv
+from ftcfmu.orchestration.system import load_system
 
 from conftest import H, toy_expected, write_system
 

@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestration.case_study import Scenario, scenario_system
-from orchestration.master import run
-from orchestration.ssp import export_ssp, run_ssp_libcosim
+from ftcfmu.orchestration.case_study import Scenario, scenario_system
+from ftcfmu.orchestration.master import run
+from ftcfmu.orchestration.ssp import export_ssp, run_ssp_libcosim
 
 VARS = ["plant.x[1]", "plant.x[2]", "plant.x[3]", "plant.x[4]", "uio.gamma_hat[2]", "uio.r_norm[1]",
         "uio.r_norm[2]", "ctrl.u[1]", "ctrl.u[2]", "ctrl.mode"]
@@ -66,7 +66,7 @@ def test_swap_plant_for_a_native_third_party_plant(built_fmus, fmus):
     before and after the disturbance onset (d = 0.5 x2 + 0.2 x3 makes A + D K from 1 s), so the
     loop must reproduce the run with our VtolPlant to round-off (1e-9 over 3000 steps).
     """
-    from components.lti import vtol_system, zoh
+    from ftcfmu.components.lti import vtol_system, zoh
 
     s, h = vtol_system(), 1e-3
     Ad0, Bd0 = zoh(s.A, s.B, h)
@@ -89,7 +89,7 @@ def test_swap_plant_for_a_native_third_party_plant(built_fmus, fmus):
 
 def test_swap_controller_for_plain_state_feedback(built_fmus, fmus):
     """(b) Our controller replaced by a plain u = g - K xh FMU: the loop is then the unaccommodated one."""
-    from components.pim import PAPER_E, PAPER_KN
+    from ftcfmu.components.pim import PAPER_E, PAPER_KN
 
     ours = _ours(built_fmus, "faulty")  # activation 'never': our controller stays at eq. (28)
     params = {**{f"K_{i + 1}{j + 1}": float(PAPER_KN[i, j]) for i in range(2) for j in range(4)},
@@ -117,7 +117,7 @@ def test_container_matches_master_jacobi(vtol, tmp_path):
     import subprocess
     import sys
 
-    from orchestration.container import export_container
+    from ftcfmu.orchestration.container import export_container
 
     system, ours = vtol
     fmu = export_container(system, tmp_path / "vtol_container.fmu", algorithm="jacobi")

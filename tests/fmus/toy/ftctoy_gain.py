@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fmus.fmi_support import FtcSlave, boolean, integer, real, real_matrix, real_vector
+from ftcfmu.fmus.fmi_support import FtcSlave, boolean, integer, real, real_matrix, real_vector
 from ftctoy_core import dynamics
 from ftctoy_core.dynamics import step
 

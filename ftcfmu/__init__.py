@@ -1,0 +1,52 @@
+"""ftcfmu: FMI co-simulation components for actuator fault diagnosis and fault-tolerant control.
+
+One import package with three sub-packages, one per layer (arrows point one way,
+left to right)::
+
+    ftcfmu.components     pure numpy/scipy core (plant, UIO bank, PIM), no FMI import
+    ftcfmu.fmus           pythonfmu slave adapters over the core, and their builder
+    ftcfmu.orchestration  the fmpy-based master, system files, SSP, CLI, case study
+
+The folders stay at the top of the repository (``components/``, ``fmus/``,
+``orchestration/``); ``pyproject.toml`` maps them under this package.
+
+The public API is re-exported here and imported lazily, so that importing the core
+(``ftcfmu.components``) never pulls in fmpy::
+
+    >>> from ftcfmu import System, run                        # doctest: +SKIP
+    >>> rows = run(System.load("out/system.toml"))            # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+#: Public name -> module that defines it (the one owner of each name).
+_API: dict[str, str] = {
+    "Master": "ftcfmu.orchestration.master",
+    "SimulationError": "ftcfmu.orchestration.master",
+    "run": "ftcfmu.orchestration.master",
+    "System": "ftcfmu.orchestration.system",
+    "Component": "ftcfmu.orchestration.system",
+    "Connection": "ftcfmu.orchestration.system",
+    "Experiment": "ftcfmu.orchestration.system",
+    "SystemFileError": "ftcfmu.orchestration.system",
+    "load_system": "ftcfmu.orchestration.system",
+    "check_system": "ftcfmu.orchestration.checks",
+    "build_all": "ftcfmu.fmus.build",
+}
+
+__all__ = sorted(_API)
+
+
+def __getattr__(name: str) -> Any:
+    try:
+        module = _API[name]
+    except KeyError:
+        raise AttributeError(f"module 'ftcfmu' has no attribute {name!r}") from None
+    return getattr(importlib.import_module(module), name)
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_API))
