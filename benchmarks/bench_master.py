@@ -19,7 +19,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ftcfmu.orchestration.master import Master  # noqa: E402
-from ftcfmu.orchestration.ssp import export_ssp, run_ssp_libcosim  # noqa: E402
+from ftcfmu.orchestration.ssp import export_ssp  # noqa: E402
+from tests.libcosim_runner import run_ssp_libcosim  # noqa: E402
 
 
 def main(argv=None) -> int:

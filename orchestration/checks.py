@@ -10,15 +10,20 @@ unit mismatches and unconnected inputs are reported as one
 from __future__ import annotations
 
 import logging
+import re
 import warnings
+import zipfile
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import Any
 
+import fmpy
+import numpy as np
 from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ModelVariable
 
+from .formats import check_archive_names
 from .system import System, SystemFileError, SystemFileWarning, flatten_value, split_ref
 
 __all__ = ["CheckedComponent", "CheckedSystem", "check_system", "gauss_seidel_order"]
@@ -86,30 +91,91 @@ def _settable(v: ModelVariable) -> bool:
     return v.initial in ("exact", "approx") and v.start is not None
 
 
+INT32 = (-2**31, 2**31 - 1)  # fmi2Integer is a C int: larger values would wrap modulo 2^32
+
+
 def _coerce(v: ModelVariable, value: Any, where: str, comp: str, name: str) -> Any:
     t = v.type
+    is_int = isinstance(value, int) and not isinstance(value, bool)
     ok = {
         "Real": isinstance(value, (int, float)) and not isinstance(value, bool),
-        "Integer": isinstance(value, int) and not isinstance(value, bool),
-        "Enumeration": isinstance(value, int) and not isinstance(value, bool),
-        "Boolean": isinstance(value, bool) or value in (0, 1),
+        "Integer": is_int,
+        "Enumeration": is_int,
+        "Boolean": isinstance(value, bool) or (is_int and value in (0, 1)),
         "String": isinstance(value, str),
     }.get(t, False)
     if not ok:
         raise SystemFileError(f"value {value!r} does not fit its type {t}", where, comp, name)
-    return float(value) if t == "Real" else bool(value) if t == "Boolean" else value
+    if is_int and t in ("Integer", "Enumeration") and not INT32[0] <= value <= INT32[1]:
+        raise SystemFileError(f"value {value} is out of the 32-bit Integer range "
+                              f"[{INT32[0]}, {INT32[1]}]", where, comp, name)
+    if t == "Real":
+        try:
+            return float(value)
+        except OverflowError:
+            raise SystemFileError(f"value {value} is beyond the Real (double) range", where, comp, name) from None
+    if t == "String" and "\0" in value:
+        raise SystemFileError("a String value cannot hold a NUL character", where, comp, name)
+    return bool(value) if t == "Boolean" else value
+
+
+_VERSION = re.compile(rb"""fmiVersion\s*=\s*["']([^"']*)["']""")
+
+
+def _fmi_version(fmu: Path) -> str | None:
+    """The fmiVersion attribute of the FMU's modelDescription.xml (text search, no XML parse)."""
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            head = z.open("modelDescription.xml").read(4096)
+    except (KeyError, OSError, zipfile.BadZipFile):
+        return None
+    m = _VERSION.search(head)
+    return m.group(1).decode("utf-8", "replace") if m else None
 
 
 def _read_md(comp_name: str, fmu: Path, where: str) -> ModelDescription:
     if not fmu.is_file():
         raise SystemFileError(f"FMU file not found: {fmu}", where, comp_name)
     try:
+        with zipfile.ZipFile(fmu) as z:
+            names = z.namelist()
+    except (zipfile.BadZipFile, OSError) as e:
+        raise SystemFileError(f"cannot read FMU {fmu}: not a zip archive ({e})", where, comp_name) from None
+    try:
+        check_archive_names(names, fmu)
+    except SystemFileError as e:
+        raise SystemFileError(e.reason, where, comp_name) from None
+    version = _fmi_version(fmu)
+    if version is not None and version != "2.0":
+        raise SystemFileError(f"{fmu} is an FMI {version} FMU: only FMI 2.0 co-simulation is supported",
+                              where, comp_name)
+    try:
         md = read_model_description(str(fmu), validate=False)
     except Exception as e:  # zip, XML and fmpy's bare Exception alike
-        raise SystemFileError(f"cannot read FMU {fmu}: {e}", where, comp_name) from None
-    if md.fmiVersion != "2.0" or md.coSimulation is None:
-        raise SystemFileError(f"{fmu} is not an FMI 2.0 co-simulation FMU", where, comp_name)
+        text = " ".join(str(e).split()) or type(e).__name__
+        raise SystemFileError(f"cannot read FMU {fmu}: {text}", where, comp_name) from None
+    if md.fmiVersion != "2.0":
+        raise SystemFileError(f"{fmu} is an FMI {md.fmiVersion} FMU: only FMI 2.0 co-simulation is "
+                              f"supported", where, comp_name)
+    if md.coSimulation is None:
+        raise SystemFileError(f"{fmu} is a model-exchange FMU only: co-simulation is required",
+                              where, comp_name)
+    binary = f"binaries/{fmpy.platform}/{md.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}"
+    if binary not in names:
+        raise SystemFileError(f"{fmu} has no binary for this platform ({binary} missing)", where, comp_name)
     return md
+
+
+def _array_shape(name: str, variables: dict[str, ModelVariable]) -> tuple[int, ...] | None:
+    """Shape of the FMU's array ``name`` (from ``name[i,j]`` variables), None if it has none."""
+    pat = re.compile(re.escape(name) + r"\[(\d+(?:,\d+)*)\]")
+    dims: list[int] | None = None
+    for vname in variables:
+        m = pat.fullmatch(vname)
+        if m:
+            idx = [int(i) for i in m.group(1).split(",")]
+            dims = idx if dims is None else [max(a, b) for a, b in zip(dims, idx)] if len(dims) == len(idx) else dims
+    return tuple(dims) if dims is not None else None
 
 
 def _resolve_starts(comp, variables, where) -> tuple:
@@ -125,6 +191,12 @@ def _resolve_starts(comp, variables, where) -> tuple:
                 alt = {name + "_" + k[len(name) + 1:-1].replace(",", ""): v for k, v in flat.items()}
                 if next(iter(alt)) in variables:
                     items = alt
+            shape = _array_shape(name, variables)
+            given = np.shape(value)
+            if shape is not None and tuple(given) != shape:
+                raise SystemFileError(f"a {'x'.join(map(str, given))} value for a "
+                                      f"{'x'.join(map(str, shape))} array: give every entry", where,
+                                      comp.name, name)
         for n, val in items.items():
             v = variables.get(n)
             if v is None:

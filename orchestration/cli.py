@@ -1,94 +1,216 @@
-"""Command line interface ``ftcfmu``.
+"""Command line interface ``ftcfmu`` (the only place, with :meth:`System.load`, that opens files).
 
-Subcommands::
+Subcommands, one parser each (``ftcfmu <command> --help`` lists every option)::
 
-    ftcfmu run --system FILE [--algorithm gauss-seidel|jacobi] [--out DIR] [--step S] [--stop T]
-    ftcfmu run [case-study options]        # no --system: orchestration.case_study.main(rest)
-    ftcfmu build [--out DIR]               # fmus.build.build_all(out_dir)
+    ftcfmu run [--system FILE] [--algorithm ...] [--out DIR] [--step S] [--stop T] [case-study options]
+    ftcfmu build [--out DIR]
     ftcfmu export-ssp [--system FILE] [--out FILE]
     ftcfmu export-container [--system FILE] [--out FILE] [--algorithm ...]
 
-Known errors (invalid system, failed simulation, missing file) print one line
-on stderr and exit with status 2 (system) or 1 (simulation).
+``run`` without ``--system`` runs the paper's case study
+(:mod:`~ftcfmu.orchestration.case_study`); with it, any system file or
+``.ssp``, and the case-study options are refused.  Errors of the user's input
+(bad option, invalid system, an output path that cannot be written) print one
+line on stderr and exit with status 2, before any FMU runs; a failed
+simulation exits with status 1 (its partial CSV kept).
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
+import tempfile
 import warnings
 from pathlib import Path
 from typing import Sequence
 
-from .system import ALGORITHMS, SystemFileError
+from . import formats
+from .scenario import Scenario, ScenarioError, VARIANTS
+from .system import ALGORITHMS, System, SystemFileError
 
-__all__ = ["main"]
+__all__ = ["main", "CliError"]
+
+#: Options with noise: unset filter options take these (else the Scenario defaults).
+NOISY_DEFAULTS = {"residual_tau": 0.01, "tau_gamma": 0.2, "delta_settle": 0.02}
 
 
-def _default_system():
-    mod = importlib.import_module("ftcfmu.orchestration.case_study")
-    return mod.default_system()
+class CliError(Exception):
+    """A bad option or output path (one line, exit status 2)."""
 
 
-def _load(path: str | None, step: float | None = None, stop: float | None = None):
-    from .system import load_system
-    if path is None:
-        return _default_system()
-    p = Path(path)
-    if p.suffix.lower() == ".ssp" and (step is not None or stop is not None):
-        from .ssp import load_ssp
-        return load_ssp(p, step=step, stop=stop)
-    system = load_system(p)
-    changes = {k: v for k, v in (("step", step), ("stop", stop)) if v is not None}
-    return system.with_experiment(**changes) if changes else system
+class _OneLineParser(argparse.ArgumentParser):
+    """Argument errors as one line (``ftcfmu run: error: ...``) and exit status 2."""
+
+    def error(self, message: str):
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _add_system_options(p: argparse.ArgumentParser, help_: str) -> None:
+    p.add_argument("--system", help=help_)
+    p.add_argument("--allow-external-sources", action="store_true",
+                   help="an .ssp may name FMUs outside the archive (refused by default: they are code "
+                        "the master runs)")
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="ftcfmu", description="ftcfmu co-simulation tools")
-    sub = ap.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="run a system file / .ssp, or the case study without --system")
-    r.add_argument("--system", help="system file (.toml) or .ssp")
-    r.add_argument("--algorithm", choices=ALGORITHMS)
-    r.add_argument("--out", default="out", help="output directory (default: out/)")
-    r.add_argument("--step", type=float, help="override the communication step")
-    r.add_argument("--stop", type=float, help="override the stop time")
-    b = sub.add_parser("build", help="build the project FMUs")
-    b.add_argument("--out", default=None, help="output directory")
-    e = sub.add_parser("export-ssp", help="export a system as SSP 1.0")
-    e.add_argument("--system", help="system file (default: the case-study system)")
-    e.add_argument("--out", default="out/system.ssp")
-    c = sub.add_parser("export-container", help="pack a system into one FMU")
-    c.add_argument("--system", help="system file (default: the case-study system)")
-    c.add_argument("--out", default="out/system.fmu")
-    c.add_argument("--algorithm", choices=ALGORITHMS)
+    d = Scenario()
+    ap = _OneLineParser(prog="ftcfmu", description="ftcfmu co-simulation tools")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_OneLineParser)
+
+    r = sub.add_parser("run", help="run the paper's case study, or a system file / .ssp with --system",
+                       description="Run the paper's case study (section 4; five variants, figures, "
+                                   "summary) or, with --system, any system file or .ssp.")
+    g = r.add_argument_group("both")
+    g.add_argument("--out", default="out", help="output directory (default: out/)")
+    g.add_argument("--algorithm", choices=ALGORITHMS, help="gauss-seidel (default) or jacobi")
+    g.add_argument("--stop", type=float, help=f"stop time (s) (case study: {d.stop}; system: override)")
+    g.add_argument("--step", type=float, help=f"communication step h (s) (case study: {d.step}; "
+                                               f"system: override)")
+    s = r.add_argument_group("a system file")
+    _add_system_options(s, "system file (.toml) or .ssp to run instead of the case study")
+    c = r.add_argument_group("the case study (without --system)")
+    c.add_argument("--fmu-dir", help="where the FMUs are built (default: fmus/)")
+    c.add_argument("--actuator", type=int, action="append", help="faulty actuator, 1-based (repeatable; default 2)")
+    c.add_argument("--magnitude", type=float, action="append", help="loss gamma in [0, 1) (per --actuator; default 0.7)")
+    c.add_argument("--onset", type=float, help=f"fault onset t_f (s) (default {d.onset})")
+    c.add_argument("--ramp", type=float, help="incipient fault ramp time (s); 0 = abrupt (default)")
+    c.add_argument("--no-disturbance", action="store_true", help="switch the unknown input of eq. 29 off")
+    c.add_argument("--noise-std", type=float, help="measurement noise std on every output (default 0)")
+    c.add_argument("--seed", type=int, help="noise seed (default 0)")
+    c.add_argument("--estimator", help="fault estimator: discrete (default) | filtered")
+    c.add_argument("--activation", help="settled (default) | oracle | immediate | never")
+    c.add_argument("--delta-th", type=float, help=f"oracle threshold on |gamma - gamma_hat| (default {d.delta_th})")
+    c.add_argument("--delta-settle", type=float,
+                   help="settled test: max spread of gamma_hat (default 1e-3; 0.02 with noise)")
+    c.add_argument("--window", type=float, help=f"settled test: window (s) (default {d.window})")
+    c.add_argument("--threshold", type=float, help="residual threshold (default: 1e-6, or calibrated with noise)")
+    c.add_argument("--hold-time", type=float, help="residual must stay above threshold this long (s) (default 0)")
+    c.add_argument("--residual-tau", type=float,
+                   help="residual low-pass time constant (s) (default 0; 0.01 with noise)")
+    c.add_argument("--tau-gamma", type=float,
+                   help="gamma least-squares window time constant (s) (default 0.1; 0.2 with noise)")
+
+    b = sub.add_parser("build", help="build the project FMUs", description="Build the three FMUs.")
+    b.add_argument("--out", default=None, help="output directory (default: fmus/)")
+    e = sub.add_parser("export-ssp", help="export a system as SSP 1.0",
+                       description="Export a system (default: the case-study system) as SSP 1.0.")
+    _add_system_options(e, "system file (default: the case-study system)")
+    e.add_argument("--out", default="out/system.ssp", help="the .ssp to write (default: out/system.ssp)")
+    x = sub.add_parser("export-container", help="pack a system into one FMU",
+                       description="Pack a system (default: the case-study system) into one FMU "
+                                   "(fmu-manipulation-toolbox).")
+    _add_system_options(x, "system file (default: the case-study system)")
+    x.add_argument("--out", default="out/system.fmu", help="the .fmu to write (default: out/system.fmu)")
+    x.add_argument("--algorithm", choices=ALGORITHMS, help="scheduling inside the container")
     return ap
 
 
+#: ``run`` options that only the case study reads (dest names).
+CASE_OPTIONS = ("fmu_dir", "actuator", "magnitude", "onset", "ramp", "no_disturbance", "noise_std", "seed",
+                "estimator", "activation", "delta_th", "delta_settle", "window", "threshold", "hold_time",
+                "residual_tau", "tau_gamma")
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """Options to a Scenario: unset ones take the Scenario defaults, with noise :data:`NOISY_DEFAULTS`."""
+    d = Scenario()
+    noisy = args.noise_std is not None and args.noise_std > 0
+
+    def opt(name: str):
+        v = getattr(args, name, None)
+        if v is not None:
+            return v
+        return NOISY_DEFAULTS[name] if noisy and name in NOISY_DEFAULTS else getattr(d, name)
+
+    fields = ("onset", "ramp", "noise_std", "seed", "stop", "step", "estimator", "activation", "delta_th",
+              "delta_settle", "window", "hold_time", "residual_tau", "tau_gamma", "algorithm")
+    return Scenario(actuators=tuple(args.actuator or d.actuators), magnitude=tuple(args.magnitude or d.magnitude),
+                    disturbance=not args.no_disturbance, threshold=args.threshold,
+                    **{k: opt(k) for k in fields})
+
+
+# ------------------------------------------------------------------ paths
+def _writable_dir(path: Path, option: str) -> Path:
+    """Create ``path`` (and parents) and make sure a file can be written in it."""
+    if path.exists() and not path.is_dir():
+        raise CliError(f"{option} {path}: exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except FileExistsError:
+        raise CliError(f"{option} {path}: a part of the path is a file") from None
+    except NotADirectoryError:
+        raise CliError(f"{option} {path}: a part of the path is a file, not a directory") from None
+    except OSError as e:
+        raise CliError(f"{option} {path}: cannot write there ({e.strerror or e})") from None
+    return path
+
+
+def _writable_file(path: Path, option: str) -> Path:
+    if path.is_dir():
+        raise CliError(f"{option} {path}: is a directory (give a file name)")
+    _writable_dir(path.parent, option)
+    return path
+
+
+def _load(args: argparse.Namespace, **overrides) -> System:
+    if args.system is None:
+        from .scenario import default_system
+        return default_system()
+    return System.load(args.system, allow_external_sources=args.allow_external_sources, **overrides)
+
+
+# ------------------------------------------------------------------ commands
+def _run(args: argparse.Namespace) -> int:
+    if args.system is None:
+        return _run_case_study(args)
+    given = [f"--{k.replace('_', '-')}" for k in CASE_OPTIONS if getattr(args, k) not in (None, False)]
+    if given:
+        raise CliError(f"{', '.join(given)}: case-study option(s), not used with --system")
+    from .master import run
+
+    system = _load(args, step=args.step, stop=args.stop, algorithm=args.algorithm)
+    out = _writable_dir(Path(args.out), "--out")
+    res = run(system, out_dir=out)
+    print(f"{len(res)} rows, {len(res.dtype.names) - 1} variables -> {out / 'results.csv'}")
+    return 0
+
+
+def _run_case_study(args: argparse.Namespace) -> int:
+    from .case_study import run_case_study
+    from .report import format_table
+
+    if args.allow_external_sources:
+        raise CliError("--allow-external-sources: only with --system")
+    sc = scenario_from_args(args)
+    sc.validate()
+    out = _writable_dir(Path(args.out), "--out")
+    summary = run_case_study(sc, out, Path(args.fmu_dir or "fmus"))
+    print(format_table(summary))
+    print(f"\nresults in {out}/: {', '.join(v + '.csv' for v in VARIANTS)}, fig3..fig8 PNG, summary.json")
+    return 0
+
+
 def _main(argv: Sequence[str] | None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    ap = _parser()
-    if argv[:1] == ["run"] and not any(a == "--system" or a.startswith("--system=") for a in argv):
-        mod = importlib.import_module("ftcfmu.orchestration.case_study")
-        return int(mod.main(argv[1:]) or 0)
-    args = ap.parse_args(argv)
+    args = _parser().parse_args(argv)
     if args.command == "run":
-        from .master import run
-        system = _load(args.system, args.step, args.stop)
-        out = Path(args.out)
-        res = run(system, algorithm=args.algorithm, out_dir=out)
-        print(f"{len(res)} rows, {len(res.dtype.names) - 1} variables -> {out / 'results.csv'}")
-    elif args.command == "build":
-        mod = importlib.import_module("ftcfmu.fmus.build")
-        result = mod.build_all(args.out) if args.out is not None else mod.build_all()
+        return _run(args)
+    if args.command == "build":
+        from ftcfmu.fmus.build import build_all
+        out = _writable_dir(Path(args.out), "--out") if args.out is not None else None
+        result = build_all(out) if out is not None else build_all()
         if result is not None:
             print(result)
     elif args.command == "export-ssp":
         from .ssp import export_ssp
-        print(export_ssp(_load(args.system), args.out))
+        system = _load(args)
+        print(export_ssp(system, _writable_file(Path(args.out), "--out")))
     elif args.command == "export-container":
         from .container import export_container
-        print(export_container(_load(args.system), args.out, algorithm=args.algorithm))
+        system = _load(args)
+        print(export_container(system, _writable_file(Path(args.out), "--out"), algorithm=args.algorithm))
     return 0
 
 
@@ -97,7 +219,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("default")
         warnings.showwarning = lambda m, *a, **k: print(f"ftcfmu: warning: {m}", file=sys.stderr)
-        return _guarded(argv)
+        try:
+            return _guarded(argv)
+        finally:
+            formats.release_extracted()  # the .ssp extraction folder, on every exit path
 
 
 def _guarded(argv: Sequence[str] | None) -> int:
@@ -105,13 +230,13 @@ def _guarded(argv: Sequence[str] | None) -> int:
 
     try:
         return _main(argv)
-    except SystemFileError as e:
+    except (SystemFileError, ScenarioError, CliError) as e:
         print(f"ftcfmu: error: {e}", file=sys.stderr)
         return 2
     except SimulationError as e:
         print(f"ftcfmu: simulation failed: {e}", file=sys.stderr)
         return 1
-    except (FileNotFoundError, ModuleNotFoundError) as e:
+    except (OSError, ModuleNotFoundError) as e:  # e.g. the disk filled up while writing: still one line
         print(f"ftcfmu: error: {e}", file=sys.stderr)
         return 2
 

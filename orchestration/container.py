@@ -25,19 +25,20 @@ import tempfile
 from pathlib import Path
 
 from .checks import check_system
-from .system import System, SystemFileError, as_system, split_ref
+from .formats import format_value
+from .system import System, SystemFileError, split_ref
 
 __all__ = ["export_container"]
 
 
-def export_container(system: System | str | Path, out_path: str | Path,
+def export_container(system: System, out_path: str | Path,
                      algorithm: str | None = None) -> Path:
     """Build one FMI 2.0 co-simulation FMU containing the whole system.
 
     Parameters
     ----------
-    system : System or path
-        The system (checked first).
+    system : System
+        A loaded system (checked first).
     out_path : path
         The container ``.fmu`` to write.
     algorithm : {"gauss-seidel", "jacobi"}, optional
@@ -50,7 +51,9 @@ def export_container(system: System | str | Path, out_path: str | Path,
     """
     from fmu_manipulation_toolbox.assembly import AssemblyError, AssemblyNode
 
-    system = as_system(system)
+    if not isinstance(system, System):
+        raise TypeError(f"export_container takes a System (load a file with System.load), "
+                        f"got {type(system).__name__}")
     if algorithm is not None:
         system = system.with_experiment(algorithm=algorithm)
     chk = check_system(system)
@@ -73,9 +76,7 @@ def export_container(system: System | str | Path, out_path: str | Path,
             node.add_link(fname[conn.src], conn.src_var, fname[conn.dst], conn.dst_var)
         for c in chk.components:
             for v, value in c.starts:
-                text = ("1" if value else "0") if isinstance(value, bool) else repr(value) \
-                    if isinstance(value, float) else str(value)
-                node.add_start_value(fname[c.name], v.name, text)
+                node.add_start_value(fname[c.name], v.name, format_value(value))
         linked = {(c.src, c.src_var) for c in system.connections}
         for ref in chk.record:
             cname, vname = split_ref(ref)

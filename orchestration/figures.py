@@ -5,6 +5,10 @@ from pathlib import Path
 
 import numpy as np
 
+#: The files :func:`make_figures` writes.
+FIGURES = ("fig3_nominal.png", "fig4_faulty.png", "fig5_residuals.png", "fig6_gamma.png",
+           "fig7_estimation_error.png", "fig8_accommodation.png")
+
 Y_LABELS = ("y1 = horizontal velocity (m/s)", "y2 = vertical velocity (m/s)", "y3 = pitch rate (rad/s)",
             "y4 = x2 + x3 + x4")
 

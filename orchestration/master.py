@@ -62,7 +62,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 
 from .checks import CheckedSystem, check_system
 from .results import CsvWriter, to_structured
-from .system import System, as_system, split_ref
+from .system import System, load_system, split_ref
 
 __all__ = ["Master", "RunStats", "SimulationError", "run"]
 
@@ -168,7 +168,7 @@ class Master:
 
     def __init__(self, system: System | str | Path, algorithm: str | None = None,
                  fmu_logging: bool = True):
-        system = as_system(system)
+        system = system if isinstance(system, System) else load_system(system)  # runtime: System only
         if algorithm is not None:
             system = system.with_experiment(algorithm=algorithm)
         self.checked: CheckedSystem = check_system(system)

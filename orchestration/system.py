@@ -3,8 +3,10 @@
 A *system* is a set of FMI 2.0 co-simulation FMUs (components), the
 connections between their variables, an experiment and an optional list of
 variables to record.  It is written by hand as a TOML file, read with the
-standard library ``tomllib``, or built in memory from the frozen dataclasses
-below.
+standard library ``tomllib`` (or an ``.ssp``), or built in memory from the frozen
+dataclasses below.  :meth:`System.load` is the one place that picks the file
+format (by suffix); :mod:`ftcfmu.orchestration.formats` reads and writes it,
+:meth:`System.from_dict` checks the schema.
 
 System file schema
 ------------------
@@ -52,60 +54,37 @@ Python API
 from __future__ import annotations
 
 import dataclasses
-import tomllib
+import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from . import formats
+from .errors import SystemFileError, SystemFileWarning
+
 __all__ = [
     "ALGORITHMS",
+    "MAX_STEPS",
     "Component",
     "Connection",
     "Experiment",
     "System",
     "SystemFileError",
     "SystemFileWarning",
+    "load",
     "load_system",
 ]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
+#: Largest number of macro steps an experiment may ask for (10 million: ~10 min of the
+#: paper system at ~50 us/step).  A larger count is almost always a typo in ``step``.
+MAX_STEPS = 10_000_000
+
 ParamValue = Any  # float | int | bool | str | nested list / ndarray of those
-
-
-class SystemFileError(Exception):
-    """An invalid system: the message names the file, component and variable.
-
-    Parameters
-    ----------
-    message : str
-        What is wrong.
-    file, component, variable : str, optional
-        Where.  Prefixed to the message as ``file: component.variable: ``.
-    """
-
-    def __init__(self, message: str, file: str | Path | None = None,
-                 component: str | None = None, variable: str | None = None):
-        self.file = str(file) if file is not None else None
-        self.component = component
-        self.variable = variable
-        self.reason = message
-        where = []
-        if self.file:
-            where.append(self.file)
-        if component and variable:
-            where.append(f"{component}.{variable}")
-        elif component:
-            where.append(component)
-        elif variable:
-            where.append(variable)
-        super().__init__(": ".join(where + [message]))
-
-
-class SystemFileWarning(UserWarning):
-    """A suspicious but runnable system (unit mismatch, unconnected inputs...)."""
 
 
 @dataclass(frozen=True)
@@ -144,6 +123,8 @@ class Connection:
     @classmethod
     def parse(cls, text: str, file: str | Path | None = None) -> "Connection":
         """Parse ``"a.y[1] -> b.u[1]"``."""
+        if not isinstance(text, str):
+            raise SystemFileError(f"connection {text!r} is not a string 'a.out -> b.in'", file)
         parts = text.split("->")
         if len(parts) != 2:
             raise SystemFileError(f"connection {text!r} is not of the form 'a.out -> b.in'", file)
@@ -171,12 +152,24 @@ class Experiment:
         return int(round(n))
 
     def problem(self) -> str | None:
-        """What is wrong with this experiment, or None (the one place these rules live)."""
+        """What is wrong with this experiment, or None (the one place these rules live).
+
+        start, stop and step finite, step > 0, stop > start, at most
+        :data:`MAX_STEPS` steps, an integer step count, a known algorithm.
+        """
+        values = {"start": self.start, "stop": self.stop, "step": self.step}
+        for k, v in values.items():
+            if not math.isfinite(v):
+                return f"experiment.{k} = {v} must be finite"
         if not (self.step > 0 and self.stop > self.start):
             return (f"experiment needs step > 0 and stop > start "
                     f"(start={self.start}, stop={self.stop}, step={self.step})")
+        n = (self.stop - self.start) / self.step
+        if not n <= MAX_STEPS:  # also catches an inf span
+            return (f"(stop - start) / step = {n:.6g} steps: more than the maximum {MAX_STEPS} "
+                    f"(a larger step, or a shorter experiment)")
         if abs(self.n_steps * self.step - (self.stop - self.start)) > 1e-9 * max(1.0, abs(self.stop)):
-            return f"(stop - start) / step = {(self.stop - self.start) / self.step} is not an integer"
+            return f"(stop - start) / step = {n} is not an integer"
         if self.algorithm not in ALGORITHMS:
             return f"experiment.algorithm = {self.algorithm!r}: expected one of {ALGORITHMS}"
         return None
@@ -206,6 +199,80 @@ class System:
     record: tuple[str, ...] | None = None
     source: Path | None = None
     name: str = "system"
+
+    # -- named constructors ----------------------------------------------
+    @classmethod
+    def load(cls, path: str | Path, *, step: float | None = None, stop: float | None = None,
+             algorithm: str | None = None, allow_external_sources: bool = False) -> "System":
+        """Load a TOML system file or an ``.ssp`` archive (the only place that looks at the suffix).
+
+        Parameters
+        ----------
+        path : str or Path
+            ``*.ssp`` (see :mod:`ftcfmu.orchestration.formats`), anything else is read as TOML.
+        step, stop, algorithm : optional
+            Override (or, for an SSP made elsewhere, supply) the experiment's values.
+        allow_external_sources : bool
+            SSP only: accept a component ``source`` outside the archive.
+
+        Raises
+        ------
+        SystemFileError
+            Missing or unreadable file, schema error (variable-level checks happen in
+            :func:`ftcfmu.orchestration.checks.check_system`).
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise SystemFileError("system file not found" if not path.exists() else "not a file", path)
+        is_ssp = path.suffix.lower() == ".ssp"
+        if is_ssp:
+            data = formats.read_ssp(path, allow_external_sources=allow_external_sources)
+        else:
+            data = formats.read_toml(path)
+        overrides = {k: v for k, v in (("step", step), ("stop", stop), ("algorithm", algorithm)) if v is not None}
+        if overrides:
+            exp = data.get("experiment")
+            data = {**data, "experiment": {**(exp if isinstance(exp, dict) else {}), **overrides}}
+        exp = data.get("experiment")
+        if is_ssp and not ("step" in exp and "stop" in exp):
+            raise SystemFileError("the SSP gives no step size or stop time: pass step= / stop= "
+                                  "(CLI: --step / --stop)", path)
+        path = path.resolve()
+        # FMU paths of a TOML file are relative to it; the SSP reader gives absolute ones
+        return cls.from_dict(data, source=path, base_dir=path.parent)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: Path | None = None,
+                  base_dir: Path | None = None) -> "System":
+        """Build a System from a system mapping (the parsed TOML; see the module docstring).
+
+        FMU paths are resolved relative to ``base_dir`` (default: the directory of
+        ``source``, else the current directory).  Every value is checked for its type
+        and shape here; a bad one raises :class:`SystemFileError` naming it.
+        """
+        return _from_dict(cls, data, source, base_dir)
+
+    def to_dict(self, relative_to: str | Path | None = None) -> dict[str, Any]:
+        """The system mapping (inverse of :meth:`from_dict`); FMU paths relative to ``relative_to``."""
+        def fmu(c: Component) -> str:
+            if relative_to is None:
+                return str(c.fmu)
+            return os.path.relpath(Path(c.fmu).resolve(), Path(relative_to).resolve())
+
+        exp = self.experiment
+        data: dict[str, Any] = {"name": self.name, "connections": [str(c) for c in self.connections]}
+        if self.record is not None:
+            data["record"] = list(self.record)
+        data["experiment"] = {"start": exp.start, "stop": exp.stop, "step": exp.step,
+                              "algorithm": exp.algorithm, "order": exp.order}
+        data["components"] = {c.name: {"fmu": fmu(c), "parameters": dict(c.parameters)}
+                              for c in self.components}
+        return data
+
+    def write_toml(self, path: str | Path) -> Path:
+        """Write this system as a TOML system file (FMU paths relative to it); returns ``path``."""
+        path = Path(path)
+        return formats.write_toml(self.to_dict(relative_to=path.parent), path)
 
     # -- access ----------------------------------------------------------
     def component(self, name: str) -> Component:
@@ -278,97 +345,108 @@ def flatten_value(name: str, value: ParamValue) -> dict[str, Any] | None:
     return None
 
 
-def _get(table: Mapping[str, Any], key: str, kind: type | tuple, file: Path, where: str,
-         default: Any = ..., ) -> Any:
+_SCALARS = (bool, int, float, str, np.bool_, np.integer, np.floating)
+
+
+def _value_shape(value: Any, file: Path | None, comp: str, name: str) -> tuple[int, ...]:
+    """Shape of a (nested) list of scalars; SystemFileError if ragged, empty or not scalars."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        if not value:
+            raise SystemFileError("empty list value", file, comp, name)
+        shapes = {_value_shape(v, file, comp, name) for v in value}
+        if len(shapes) != 1:
+            raise SystemFileError(f"ragged list value (rows of different lengths): {value!r}", file, comp, name)
+        return (len(value),) + shapes.pop()
+    if not isinstance(value, _SCALARS):
+        raise SystemFileError(f"value {value!r} is not a number, boolean, string or list of them",
+                              file, comp, name)
+    return ()
+
+
+_MISSING = object()
+
+
+def _get(table: Mapping[str, Any], key: str, kind: type | tuple, file: Path | None, where: str,
+         default: Any = _MISSING) -> Any:
     if key not in table:
-        if default is ...:
+        if default is _MISSING:
             raise SystemFileError(f"missing key {key!r} in {where}", file)
         return default
     value = table[key]
-    if not isinstance(value, kind) or isinstance(value, bool) and bool not in (kind if isinstance(kind, tuple) else (kind,)):
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
         raise SystemFileError(f"{where}.{key} = {value!r} has the wrong type", file)
     return value
 
 
-def system_from_dict(data: Mapping[str, Any], source: Path | None = None,
-                     base_dir: Path | None = None) -> System:
-    """Build a :class:`System` from the parsed TOML mapping.
+def _strings(table: Mapping[str, Any], key: str, file: Path | None, where: str) -> list[str] | None:
+    items = _get(table, key, (list, tuple), file, where, None)
+    if items is not None:
+        for x in items:
+            if not isinstance(x, str):
+                raise SystemFileError(f"{where}.{key}: entry {x!r} is not a string", file)
+    return items
 
-    FMU paths are resolved relative to ``base_dir`` (default: the directory of ``source``).
-    """
+
+def _from_dict(cls, data: Mapping[str, Any], source: Path | None, base_dir: Path | None) -> System:
     file = source
+    if not isinstance(data, Mapping):
+        raise SystemFileError(f"a system is a table, got {type(data).__name__}", file)
     base = base_dir if base_dir is not None else (source.parent if source else Path.cwd())
     known = {"name", "experiment", "components", "connections", "record"}
     for key in data:
         if key not in known:
             raise SystemFileError(f"unknown top-level key {key!r} (expected one of {sorted(known)})", file)
-    exp_t = _get(data, "experiment", dict, file, "system")
+    exp_t = _get(data, "experiment", Mapping, file, "system")
     for key in exp_t:
         if key not in ("start", "stop", "step", "algorithm", "order"):
             raise SystemFileError(f"unknown key experiment.{key}", file)
     num = (int, float)
     algorithm = _get(exp_t, "algorithm", str, file, "experiment", "gauss-seidel")
-    order = _get(exp_t, "order", list, file, "experiment", None)
-    exp = Experiment(start=float(_get(exp_t, "start", num, file, "experiment", 0.0)),
-                     stop=float(_get(exp_t, "stop", num, file, "experiment")),
-                     step=float(_get(exp_t, "step", num, file, "experiment")),
-                     algorithm=algorithm, order=tuple(order) if order is not None else None)
+    order = _strings(exp_t, "order", file, "experiment")
+    try:
+        exp = Experiment(start=float(_get(exp_t, "start", num, file, "experiment", 0.0)),
+                         stop=float(_get(exp_t, "stop", num, file, "experiment")),
+                         step=float(_get(exp_t, "step", num, file, "experiment")),
+                         algorithm=algorithm, order=tuple(order) if order is not None else None)
+    except OverflowError:  # an integer beyond float range
+        raise SystemFileError("experiment: a value is beyond the float range", file) from None
     if exp.problem():
         raise SystemFileError(exp.problem(), file)
 
-    comps_t = _get(data, "components", dict, file, "system")
+    comps_t = _get(data, "components", Mapping, file, "system")
     comps = []
     for name, ct in comps_t.items():
-        if "." in name or not name:
-            raise SystemFileError("component names must be non-empty and contain no '.'", file, name)
-        if not isinstance(ct, dict):
+        if not isinstance(name, str) or "." in name or not name.strip():
+            raise SystemFileError(f"component name {name!r} must be non-empty and contain no '.'", file)
+        if not isinstance(ct, Mapping):
             raise SystemFileError("expected a table", file, name)
         for key in ct:
             if key not in ("fmu", "parameters"):
                 raise SystemFileError(f"unknown key {key!r} (expected 'fmu', 'parameters')", file, name)
-        fmu = Path(_get(ct, "fmu", str, file, f"components.{name}"))
-        params = _get(ct, "parameters", dict, file, f"components.{name}", {})
-        comps.append(Component(name=name, fmu=fmu if fmu.is_absolute() else base / fmu,
-                               parameters=dict(params)))
-    conns = tuple(Connection.parse(c, file) for c in _get(data, "connections", list, file, "system", []))
-    record = _get(data, "record", list, file, "system", None)
-    name = data.get("name") or (source.stem if source else "system")
-    return System(components=tuple(comps), connections=conns, experiment=exp,
-                  record=tuple(record) if record is not None else None, source=source, name=name)
+        fmu_text = _get(ct, "fmu", (str, os.PathLike), file, f"components.{name}")
+        if not str(fmu_text) or "\0" in str(fmu_text):
+            raise SystemFileError(f"fmu = {str(fmu_text)!r} is not a file name", file, name)
+        fmu = Path(fmu_text)
+        params = dict(_get(ct, "parameters", Mapping, file, f"components.{name}", {}))
+        for pname, value in params.items():
+            if not isinstance(pname, str) or not pname:
+                raise SystemFileError(f"parameter name {pname!r} must be a non-empty string", file, name)
+            _value_shape(value, file, name, pname)
+        comps.append(Component(name=name, fmu=fmu if fmu.is_absolute() else base / fmu, parameters=params))
+    conns = tuple(Connection.parse(c, file) for c in _strings(data, "connections", file, "system") or [])
+    record = _strings(data, "record", file, "system")
+    name = _get(data, "name", str, file, "system", "") or (source.stem if source else "system")
+    return cls(components=tuple(comps), connections=conns, experiment=exp,
+               record=tuple(record) if record is not None else None, source=source, name=name)
 
 
-def load_system(path: str | Path) -> System:
-    """Load a system from a TOML system file or an ``.ssp`` archive.
-
-    Parameters
-    ----------
-    path : str or Path
-        ``*.toml`` system file, or ``*.ssp`` (see :mod:`ftcfmu.orchestration.ssp`).
-
-    Returns
-    -------
-    System
-
-    Raises
-    ------
-    SystemFileError
-        Unreadable file or schema error (variable-level checks happen in
-        :func:`ftcfmu.orchestration.checks.check_system`).
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise SystemFileError("system file not found", path)
-    if path.suffix.lower() == ".ssp":
-        from .ssp import load_ssp
-        return load_ssp(path)
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except tomllib.TOMLDecodeError as e:
-        raise SystemFileError(f"invalid TOML: {e}", path) from None
-    return system_from_dict(data, source=path.resolve())
+def load(path: str | Path, **options: Any) -> System:
+    """:meth:`System.load` as a function (``options``: step, stop, algorithm, allow_external_sources)."""
+    return System.load(path, **options)
 
 
-def as_system(system: System | str | Path) -> System:
-    """Return ``system`` if it is a System, else load it from a path."""
-    return system if isinstance(system, System) else load_system(system)
+#: The name used before :func:`load`; the same function.
+load_system = load

@@ -139,13 +139,27 @@ def test_bad_values_fail_before_any_fmu_runs(tmp_path, args, message):
 
 def test_written_system_file_loads_back_identical(tmp_path):
     """``out/system.toml`` is a faithful copy: connections, record, order and parameters."""
-    from ftcfmu.orchestration.case_study import Scenario, scenario_system, write_system_toml
-    from ftcfmu.orchestration.system import load_system
+    from ftcfmu.orchestration.scenario import Scenario, scenario_system
+    from ftcfmu.orchestration.system import System
 
     s = (scenario_system(Scenario(noise_std=1e-3, seed=4), "accommodated", tmp_path)
          .with_record(["plant.y[1]", "uio.gamma_hat[2]"]).with_experiment(order=("plant", "uio", "ctrl")))
-    back = load_system(write_system_toml(s, tmp_path / "system.toml"))
+    back = System.load(s.write_toml(tmp_path / "system.toml"))
     assert back.connections == s.connections and back.record == s.record
     assert back.experiment == s.experiment
     assert {c.name: dict(c.parameters) for c in back.components} == {c.name: dict(c.parameters) for c in s.components}
     assert all(Path(b.fmu).resolve() == Path(c.fmu).resolve() for b, c in zip(back.components, s.components))
+
+
+def test_written_system_file_keeps_strings_and_odd_names(tmp_path):
+    """String parameters (quotes, backslashes, newlines), a matrix, and names TOML must quote."""
+    from ftcfmu.orchestration.scenario import default_system
+    from ftcfmu.orchestration.system import System
+
+    odd = {"label": 'fast "and" \\ slow\nline 2', "K": [[1.0, -2.5e-300], [float("inf"), 3.0]],
+           "flag": True, "n": -7, "x[1]": 0.1}
+    s = default_system(tmp_path).with_parameters({"ctrl": odd}).with_component("uio", fmu=tmp_path / "my dir" / "U.fmu")
+    (tmp_path / "sub").mkdir()
+    back = System.load(s.write_toml(tmp_path / "sub" / "system.toml"))
+    assert dict(back.component("ctrl").parameters) == odd
+    assert Path(back.component("uio").fmu).resolve() == (tmp_path / "my dir" / "U.fmu").resolve()

@@ -1,15 +1,25 @@
-"""The ftcfmu command line."""
+"""The ftcfmu command line, by behaviour (real FMUs, real files, no swapped modules)."""
 from __future__ import annotations
 
-import sys
-import types
+import shutil
+import zipfile
 
 import numpy as np
+import pytest
+from fmpy import read_model_description
 
 from ftcfmu.orchestration.cli import main
 from ftcfmu.orchestration.results import read_csv
 
 from conftest import toy_expected
+
+
+def one_line_error(capsys, *fragments):
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    for f in fragments:
+        assert f in err, err
+    return err
 
 
 def test_run_system(toy_system, tmp_path, capsys):
@@ -26,38 +36,48 @@ def test_run_ssp_and_exports(toy_system, tmp_path):
     np.testing.assert_allclose(r["plant.meas_0"], toy_expected(50, "gauss-seidel")[:, 0], atol=1e-12)
     fmu = tmp_path / "t.fmu"
     assert main(["export-container", "--system", str(toy_system), "--out", str(fmu)]) == 0
-    assert fmu.is_file()
+    md = read_model_description(str(fmu))  # one FMI 2.0 co-simulation FMU exposing the recorded outputs
+    assert md.fmiVersion == "2.0" and md.coSimulation is not None
+    assert {"plant.meas_0", "ctrl.u[1]"} <= {v.name for v in md.modelVariables}
 
 
 def test_errors_are_one_line(tmp_path, capsys):
     assert main(["run", "--system", str(tmp_path / "nope.toml")]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "nope.toml: system file not found" in err
-    assert "Traceback" not in err
+    one_line_error(capsys, "nope.toml: system file not found")
 
 
-def test_plain_run_delegates_to_case_study(monkeypatch):
-    seen = {}
-    fake = types.ModuleType("ftcfmu.orchestration.case_study")
-    fake.main = lambda argv: seen.setdefault("argv", argv) and 0
-    monkeypatch.setitem(sys.modules, "ftcfmu.orchestration.case_study", fake)
-    assert main(["run", "--scenario", "s1", "--out", "x"]) == 0
-    assert seen["argv"] == ["--scenario", "s1", "--out", "x"]
+def test_run_help_shows_every_option(capsys):
+    with pytest.raises(SystemExit) as ei:
+        main(["run", "--help"])
+    assert ei.value.code == 0
+    text = capsys.readouterr().out
+    for opt in ("--system", "--allow-external-sources", "--out", "--algorithm", "--stop", "--step", "--fmu-dir",
+                "--actuator", "--magnitude", "--onset", "--ramp", "--no-disturbance", "--noise-std", "--seed",
+                "--estimator", "--activation", "--delta-th", "--delta-settle", "--window", "--threshold",
+                "--hold-time", "--residual-tau", "--tau-gamma"):
+        assert opt in text, opt
 
 
-def test_build_delegates(monkeypatch, tmp_path):
-    seen = {}
-    fake = types.ModuleType("ftcfmu.fmus.build")
-    fake.build_all = lambda out_dir=None: seen.setdefault("out", out_dir)
-    monkeypatch.setitem(sys.modules, "ftcfmu.fmus.build", fake)
-    assert main(["build", "--out", str(tmp_path)]) == 0
-    assert seen["out"] == str(tmp_path)
+def test_case_options_refused_with_system(toy_system, tmp_path, capsys):
+    assert main(["run", "--system", str(toy_system), "--magnitude", "0.5", "--out", str(tmp_path / "o")]) == 2
+    one_line_error(capsys, "--magnitude", "not used with --system")
+    assert not (tmp_path / "o").exists()
 
 
-def test_export_default_system_uses_case_study(monkeypatch, toy_system, tmp_path):
-    from ftcfmu.orchestration.system import load_system
-    fake = types.ModuleType("ftcfmu.orchestration.case_study")
-    fake.default_system = lambda: load_system(toy_system)
-    monkeypatch.setitem(sys.modules, "ftcfmu.orchestration.case_study", fake)
-    assert main(["export-ssp", "--out", str(tmp_path / "d.ssp")]) == 0
-    assert (tmp_path / "d.ssp").is_file()
+def test_unknown_option_is_one_line(capsys):
+    with pytest.raises(SystemExit) as ei:
+        main(["export-ssp", "--scenario", "s1"])
+    assert ei.value.code == 2
+    one_line_error(capsys, "unrecognized arguments: --scenario s1")
+
+
+def test_export_default_system_is_the_case_study(built_fmus, tmp_path, monkeypatch):
+    """Without --system the exports take the three project FMUs from ./fmus."""
+    (tmp_path / "fmus").mkdir()
+    for p in built_fmus.values():
+        shutil.copy(p, tmp_path / "fmus" / p.name)
+    monkeypatch.chdir(tmp_path)
+    assert main(["export-ssp", "--out", "d.ssp"]) == 0
+    with zipfile.ZipFile(tmp_path / "d.ssp") as z:
+        names = set(z.namelist())
+    assert {"resources/VtolPlant.fmu", "resources/UioBank.fmu", "resources/PimController.fmu"} <= names

@@ -11,9 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ftcfmu.orchestration.case_study import Scenario, scenario_system
+from ftcfmu.orchestration.scenario import Scenario, scenario_system
 from ftcfmu.orchestration.master import run
-from ftcfmu.orchestration.ssp import export_ssp, run_ssp_libcosim
+from ftcfmu.orchestration.ssp import export_ssp
+from tests.libcosim_runner import run_ssp_libcosim
 
 VARS = ["plant.x[1]", "plant.x[2]", "plant.x[3]", "plant.x[4]", "uio.gamma_hat[2]", "uio.r_norm[1]",
         "uio.r_norm[2]", "ctrl.u[1]", "ctrl.u[2]", "ctrl.mode"]

@@ -1,0 +1,364 @@
+"""The system file formats: TOML and SSP 1.0, read and write, and the one value formatter.
+
+This module knows bytes on disk and the plain *system mapping* they hold (the
+schema of :mod:`ftcfmu.orchestration.system`); it builds no model object:
+:meth:`System.load <ftcfmu.orchestration.system.System.load>` reads a file
+here and turns the mapping into a :class:`~ftcfmu.orchestration.system.System`
+with ``System.from_dict``; ``System.to_dict`` and :func:`write_toml` go back.
+
+The system mapping::
+
+    {"name": str, "connections": ["a.y -> b.u", ...], "record": [...] (optional),
+     "experiment": {"start", "stop", "step", "algorithm", "order"},
+     "components": {name: {"fmu": path, "parameters": {variable: value}}}}
+
+SSP 1.0 (:func:`write_ssp`, :func:`read_ssp`): ``SystemStructure.ssd`` (valid
+against fmpy's SSP 1.0 schema) and the FMUs under ``resources/``.  Parameter
+and start values are bound inline (``ssd:ParameterBindings/ssd:ParameterValues/
+ssv:ParameterSet``, one set per component, named after it).  The experiment
+goes to ``ssd:DefaultExperiment`` (start/stop), with two annotations: the Open
+Simulation Platform one (``osp:FixedStepAlgorithm baseStepSize``, read by
+libcosim) and ``org.ftcfmu`` (step, algorithm, order, recorded variables).
+Every connector has a type element (libcosim requires it) and the XML prefixes
+are exactly ``ssd:``, ``ssc:``, ``ssv:`` (libcosim matches tag names
+literally).  Reading uses :func:`fmpy.ssp.ssd.read_ssd`, then the parameter
+bindings (fmpy's ``simulate_ssp`` ignores them) and the experiment; the archive
+is extracted to a temporary folder removed by :func:`release_extracted` (the
+CLI calls it on every exit path; also at interpreter exit).  A component's
+``source`` must resolve inside the archive unless the caller passes
+``allow_external_sources=True`` (CLI: ``--allow-external-sources``): an SSP
+names native code the master runs.
+"""
+
+from __future__ import annotations
+
+import atexit
+import json
+import re
+import shutil
+import tempfile
+import tomllib
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path, PurePosixPath
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from .errors import SystemFileError
+
+__all__ = ["NS", "format_value", "read_toml", "write_toml", "read_ssp", "write_ssp",
+           "check_archive_names", "release_extracted"]
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "ftcfmu": "https://github.com/ftcfmu/ftcfmu/SSP/Annotations",
+}
+for _p, _u in NS.items():
+    ET.register_namespace(_p, _u)
+
+SSP_TYPES = ("Real", "Integer", "Boolean", "String")
+
+
+# ------------------------------------------------------------------ values
+def format_value(value: Any) -> str:
+    """The text of a scalar parameter value, as SSP, the FMU container and TOML write it.
+
+    ``bool`` -> ``true``/``false``, float -> ``repr`` (shortest round-trip,
+    ``nan``/``inf`` as TOML spells them), int -> decimal, str -> itself (TOML
+    quotes it: :func:`write_toml`).  numpy scalars count as their Python type.
+    """
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, str):
+        return value
+    raise TypeError(f"not a scalar parameter value: {value!r}")
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, str):
+        return json.dumps(value)  # a JSON string is a TOML basic string (same escapes)
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_value(v) for v in np.asarray(value, dtype=object).tolist()) + "]"
+    return format_value(value)
+
+
+def _toml_key(key: str) -> str:
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key)
+
+
+# -------------------------------------------------------------------- TOML
+def read_toml(path: Path) -> dict:
+    """The system mapping of a TOML system file (SystemFileError if unreadable or not TOML)."""
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as e:
+        raise SystemFileError(f"invalid TOML: {e}", path) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise SystemFileError(f"cannot read: {e.strerror if isinstance(e, OSError) else e}", path) from None
+
+
+def write_toml(data: Mapping[str, Any], path: Path) -> Path:
+    """Write a system mapping as a human-editable TOML system file.
+
+    FMU paths are written as given (``System.to_dict(relative_to=...)`` makes
+    them relative to the file).  Top-level keys come first, as TOML requires.
+    """
+    exp = data["experiment"]
+    lines = [f"name = {_toml_value(data.get('name', 'system'))}", "connections = ["]
+    lines += [f"    {_toml_value(str(c))}," for c in data.get("connections", ())]
+    lines += ["]"]
+    if data.get("record") is not None:
+        lines += [f"record = {_toml_value(list(data['record']))}"]
+    lines += ["", "[experiment]"]
+    lines += [f"{k} = {_toml_value(list(v) if k == 'order' else v)}" for k, v in exp.items() if v is not None]
+    for name, comp in data["components"].items():
+        key = _toml_key(name)
+        lines += ["", f"[components.{key}]", f"fmu = {_toml_value(str(comp['fmu']))}",
+                  f"[components.{key}.parameters]"]
+        lines += [f"{json.dumps(k)} = {_toml_value(v)}" for k, v in comp.get("parameters", {}).items()]
+    path = Path(path)
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+# --------------------------------------------------------------------- SSP
+def _q(tag: str) -> str:
+    p, _, local = tag.partition(":")
+    return f"{{{NS[p]}}}{local}"
+
+
+def write_ssp(path: Path, *, name: str, components: Sequence[Mapping[str, Any]],
+              connections: Iterable[tuple[str, str, str, str]], experiment: Mapping[str, Any],
+              record: Sequence[str] | None = None) -> Path:
+    """Write an SSP 1.0 archive.
+
+    Parameters
+    ----------
+    path : Path
+        The ``.ssp`` to write.
+    name : str
+        System name.
+    components : sequence of mappings
+        ``{"name", "fmu" (file to pack), "connectors": [(name, "input"|"output", type)],
+        "parameters": [(name, type, value)]}`` per component.
+    connections : iterable of (src, src_var, dst, dst_var)
+    experiment : mapping
+        ``start``, ``stop``, ``step``, ``algorithm`` and optional ``order``.
+    record : sequence of str, optional
+    """
+    root = ET.Element(_q("ssd:SystemStructureDescription"), {"version": "1.0", "name": name})
+    sysel = ET.SubElement(root, _q("ssd:System"), {"name": name})
+    elements = ET.SubElement(sysel, _q("ssd:Elements"))
+    resources: dict[Path, str] = {}
+    used: set[str] = set()
+    for comp in components:
+        key = Path(comp["fmu"]).resolve()
+        if key not in resources:
+            arc = key.name if key.name not in used else f"{comp['name']}_{key.name}"
+            used.add(arc)
+            resources[key] = f"resources/{arc}"
+        el = ET.SubElement(elements, _q("ssd:Component"), {
+            "name": comp["name"], "source": resources[key], "type": "application/x-fmu-sharedlibrary"})
+        conns = ET.SubElement(el, _q("ssd:Connectors"))
+        for cname, kind, vtype in comp["connectors"]:
+            c = ET.SubElement(conns, _q("ssd:Connector"), {"name": cname, "kind": kind})
+            ET.SubElement(c, _q(f"ssc:{vtype}"))
+        if comp["parameters"]:
+            pbs = ET.SubElement(el, _q("ssd:ParameterBindings"))
+            pb = ET.SubElement(pbs, _q("ssd:ParameterBinding"))
+            pvs = ET.SubElement(pb, _q("ssd:ParameterValues"))
+            ps = ET.SubElement(pvs, _q("ssv:ParameterSet"), {"version": "1.0", "name": comp["name"]})
+            params = ET.SubElement(ps, _q("ssv:Parameters"))
+            for pname, vtype, value in comp["parameters"]:
+                p = ET.SubElement(params, _q("ssv:Parameter"), {"name": pname})
+                ET.SubElement(p, _q(f"ssv:{vtype}"), {"value": format_value(value)})
+    conns = list(connections)
+    if conns:
+        cel = ET.SubElement(sysel, _q("ssd:Connections"))
+        for s, sv, d, dv in conns:
+            ET.SubElement(cel, _q("ssd:Connection"), {
+                "startElement": s, "startConnector": sv, "endElement": d, "endConnector": dv})
+    de = ET.SubElement(root, _q("ssd:DefaultExperiment"), {
+        "startTime": format_value(float(experiment["start"])),
+        "stopTime": format_value(float(experiment["stop"]))})
+    anns = ET.SubElement(de, _q("ssd:Annotations"))
+    osp = ET.SubElement(anns, _q("ssc:Annotation"), {"type": "com.opensimulationplatform"})
+    alg = ET.SubElement(osp, _q("osp:Algorithm"))
+    step = format_value(float(experiment["step"]))
+    ET.SubElement(alg, _q("osp:FixedStepAlgorithm"), {"baseStepSize": step})
+    ours = ET.SubElement(anns, _q("ssc:Annotation"), {"type": "org.ftcfmu"})
+    attrs = {"step": step, "algorithm": experiment["algorithm"]}
+    if experiment.get("order") is not None:
+        attrs["order"] = " ".join(experiment["order"])
+    fe = ET.SubElement(ours, _q("ftcfmu:Experiment"), attrs)
+    for r in record or ():
+        ET.SubElement(fe, _q("ftcfmu:Record"), {"variable": r})
+    ET.indent(root)
+    xml = ET.tostring(root, encoding="utf-8", xml_declaration=True)
+    path = Path(path)
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", xml)
+        for src, arc in resources.items():
+            z.write(src, arc)
+    return path
+
+
+def check_archive_names(names: Iterable[str], where: str | Path) -> None:
+    """Refuse zip entries that are absolute, contain a backslash or a ``..`` part, or a drive.
+
+    ``zipfile`` would silently rewrite them on extraction; an archive that holds
+    them was not made for this platform (or was made to escape its folder).
+    """
+    for n in names:
+        if "\\" in n or n.startswith("/") or re.match(r"[A-Za-z]:", n) or ".." in PurePosixPath(n).parts:
+            raise SystemFileError(f"archive entry {n!r} is absolute, has a backslash or a '..' part", where)
+
+
+_extracted: list[Path] = []
+
+
+def release_extracted() -> None:
+    """Remove every SSP extraction folder made by :func:`read_ssp` in this process."""
+    while _extracted:
+        shutil.rmtree(_extracted.pop(), ignore_errors=True)
+
+
+atexit.register(release_extracted)
+
+
+def _ssp_value(vtype: str, text: str | None, where: Path, comp: str, pname: str) -> Any:
+    try:
+        if vtype == "Real":
+            return float(text)
+        if vtype in ("Integer", "Enumeration"):
+            return int(text)
+        if vtype == "Boolean":
+            low = text.strip().lower()
+            if low in ("true", "1", "false", "0"):
+                return low in ("true", "1")
+        elif vtype == "String":
+            return "" if text is None else text
+    except (TypeError, ValueError):
+        pass
+    raise SystemFileError(f"cannot read parameter value {text!r} of type {vtype}", where, comp, pname)
+
+
+def _float_attr(el: ET.Element, attr: str, where: Path) -> float | None:
+    text = el.get(attr)
+    if text is None:
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise SystemFileError(f"{el.tag.rpartition('}')[2]} {attr}={text!r} is not a number", where) from None
+
+
+def read_ssp(path: Path, *, allow_external_sources: bool = False) -> dict:
+    """The system mapping of an ``.ssp`` archive (the FMUs extracted to a temporary folder).
+
+    Raises
+    ------
+    SystemFileError
+        Unreadable archive or SSD, unsupported content (nested systems, parameter
+        mappings, linear transformations, system-level bindings), a duplicate
+        component, a ``source`` outside the archive (unless allowed), bad values.
+    """
+    from fmpy.ssp.ssd import read_ssd
+
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as z:
+            check_archive_names(z.namelist(), path)
+    except (zipfile.BadZipFile, OSError) as e:
+        raise SystemFileError(f"not a readable SSP archive: {e}", path) from None
+    try:
+        ssd = read_ssd(str(path))
+    except Exception as e:  # fmpy raises bare Exception on schema errors, lxml its own
+        raise SystemFileError(f"cannot read SSP: {e}", path) from None
+    top = ssd.system
+    if top.parameterBindings:
+        raise SystemFileError("system-level parameter bindings are not supported", path)
+    root_dir = Path(tempfile.mkdtemp(prefix="ftcfmu_ssp_"))
+    _extracted.append(root_dir)
+    try:
+        with zipfile.ZipFile(path) as z:
+            z.extractall(root_dir)
+        return _ssp_mapping(path, ssd, root_dir.resolve(), allow_external_sources)
+    except BaseException:
+        release_extracted()  # nothing of a refused archive stays on disk
+        raise
+
+
+def _ssp_mapping(path: Path, ssd, root_dir: Path, allow_external: bool) -> dict:
+    top = ssd.system
+    comps: dict[str, dict] = {}
+    for el in top.elements:
+        if el.__class__.__name__ != "Component":
+            raise SystemFileError(f"unsupported element {el.__class__.__name__} (only FMU components)",
+                                  path, el.name)
+        if el.name in comps:
+            raise SystemFileError("duplicate component name", path, el.name)
+        source = el.source or ""
+        if "://" in source and not source.startswith("file:"):
+            raise SystemFileError(f"source {source!r}: only files are supported", path, el.name)
+        fmu = (root_dir / source.removeprefix("file:")).resolve()
+        if not allow_external and not fmu.is_relative_to(root_dir):
+            raise SystemFileError(f"source {source!r} points outside the archive (refused: it names code "
+                                  f"the master would run; allow with --allow-external-sources)", path, el.name)
+        params: dict[str, Any] = {}
+        for b in el.parameterBindings:
+            if any(getattr(m, "mappingEntries", None) for m in b.parameterMapping):
+                raise SystemFileError("parameter mappings are not supported", path, el.name)
+            prefix = b.prefix or ""
+            for ps in b.parameterValues:
+                for p in ps.parameters:
+                    pname = p.name[len(prefix):] if prefix and p.name.startswith(prefix) else p.name
+                    params[pname] = _ssp_value(p.type, p.value, path, el.name, pname)
+        comps[el.name] = {"fmu": str(fmu), "parameters": params}
+    conns = []
+    for c in top.connections:
+        if getattr(c, "linearTransformation", None) is not None:
+            raise SystemFileError(f"connection {c.startElement}.{c.startConnector}: linear "
+                                  f"transformations are not supported", path)
+        conns.append(f"{c.startElement}.{c.startConnector} -> {c.endElement}.{c.endConnector}")
+
+    # the experiment: fmpy does not read DefaultExperiment; parse it here
+    exp: dict[str, Any] = {}
+    record = None
+    try:
+        tree = ET.parse(root_dir / "SystemStructure.ssd").getroot()
+    except (ET.ParseError, OSError) as e:
+        raise SystemFileError(f"cannot read SystemStructure.ssd: {e}", path) from None
+    de = tree.find("ssd:DefaultExperiment", NS)
+    if de is not None:
+        for key, attr in (("start", "startTime"), ("stop", "stopTime")):
+            if (v := _float_attr(de, attr, path)) is not None:
+                exp[key] = v
+        fs = de.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
+        if fs is not None and (v := _float_attr(fs, "baseStepSize", path)) is not None:
+            exp["step"] = v
+        fe = de.find("ssd:Annotations/ssc:Annotation/ftcfmu:Experiment", NS)
+        if fe is not None:
+            if (v := _float_attr(fe, "step", path)) is not None:
+                exp["step"] = v
+            if fe.get("algorithm") is not None:
+                exp["algorithm"] = fe.get("algorithm")
+            if fe.get("order"):
+                exp["order"] = fe.get("order").split()
+            recs = fe.findall("ftcfmu:Record", NS)
+            record = [r.get("variable", "") for r in recs] if recs else None
+    data: dict[str, Any] = {"name": ssd.name or top.name or path.stem, "connections": conns,
+                            "experiment": exp, "components": comps}
+    if record is not None:
+        data["record"] = record
+    return data
+

@@ -1,0 +1,163 @@
+"""The numbers of a case-study run: ``summary.json``, its terminal table and the README's table.
+
+:func:`summarize` computes the metrics (defined in the README) from the five
+runs; a metric that does not exist in a run (no detection, a run that ends
+before the fault or before gamma_hat settles) is None, written as ``null``.
+
+The README's measured-summary table is generated, never typed::
+
+    python -m ftcfmu.orchestration.report --readme-table out/summary.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from ftcfmu.components.closed_loop import settling_time
+
+from .scenario import N_U, N_X, N_Y, Scenario
+
+__all__ = ["format_table", "readme_table", "summarize"]
+
+
+def _cols(res: np.ndarray, name: str, n: int) -> np.ndarray:
+    return np.column_stack([res[f"{name}[{i + 1}]"] for i in range(n)])
+
+
+def _finite_or_none(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _event_time(res: np.ndarray, name: str) -> float | None:
+    """An FMU's event-time output at the end of the run (negative: never happened)."""
+    v = float(res[name][-1])
+    return v if v >= 0 else None
+
+
+def _settling(t: np.ndarray, err: np.ndarray, band: float) -> float | None:
+    return _finite_or_none(settling_time(t, err, band)) if len(t) else None
+
+
+def summarize(results: dict[str, np.ndarray], sc: Scenario, threshold: float) -> dict[str, Any]:
+    """The numbers of ``summary.json`` (see the README for their definitions)."""
+    acc, dis, ora = results["accommodated"], results["disturbed"], results["accommodated_oracle"]
+    t = acc["time"]
+    det = _event_time(acc, "uio.detection_time")
+    iso = int(round(float(acc["uio.isolated"][-1])))
+    g_true = sc.gammas
+    gh = _cols(acc, "uio.gamma_hat", N_U)
+    faulty = [a - 1 for a in sc.actuators if g_true[a - 1] > 0]
+    # settling of gamma-hat into the 1 % (2 %) band of the true final value, per faulty actuator;
+    # None when the run ends before the fault is complete or gamma_hat has not settled at the end
+    after = t >= sc.onset + sc.ramp
+
+    def settle(band: float) -> float | None:
+        times = [_settling(t[after], gh[after, j] - g_true[j], band * g_true[j]) for j in faulty]
+        return None if not times or None in times else max(times)
+
+    s1, s2 = settle(0.01), settle(0.02)
+    act = _event_time(acc, "ctrl.activation_time")
+    healthy = [j for j in range(N_U) if g_true[j] == 0]
+    post = t >= sc.onset
+    max_healthy = (max(float(np.max(acc[f"uio.r_norm[{j + 1}]"][post])) for j in healthy)
+                   if healthy and post.any() else None)
+    x_acc, x_dis = _cols(acc, "plant.x", N_X), _cols(dis, "plant.x", N_X)
+    y_acc, y_dis = _cols(acc, "plant.y", N_Y), _cols(dis, "plant.y", N_Y)
+    x_fau = _cols(results["faulty"], "plant.x", N_X)
+    win = t >= (act if act is not None else t[-1])
+    rms = float(np.sqrt(np.mean((y_acc[win] - y_dis[win]) ** 2))) if win.any() else None
+    return {
+        "detection_time_s": det,
+        "detection_delay_s": None if det is None else det - sc.onset,
+        "isolated_actuator": iso,
+        "gamma_true": g_true.tolist(),
+        "gamma_hat_final": gh[-1].tolist(),
+        "gamma_settling_time_s": s1,
+        "gamma_settling_after_fault_s": None if s1 is None else s1 - sc.onset,
+        "gamma_settling_2pct_after_fault_s": None if s2 is None else s2 - sc.onset,
+        "activation_time_s": act,
+        "activation_time_oracle_s": _event_time(ora, "ctrl.activation_time"),
+        "max_residual_healthy": max_healthy,
+        "tracking_error_final": float(np.max(np.abs(x_acc[-1] - x_dis[-1]))),
+        "tracking_error_final_unaccommodated": float(np.max(np.abs(x_fau[-1] - x_dis[-1]))),
+        "tracking_error_rms": _finite_or_none(rms),
+        "threshold": threshold,
+        "settings": {**asdict(sc), "actuators": list(sc.actuators), "magnitude": list(sc.magnitude)},
+    }
+
+
+def format_table(summary: dict) -> str:
+    """The summary as an aligned two-column table (for the terminal)."""
+    rows = [(k, v) for k, v in summary.items() if k != "settings"]
+    width = max(len(k) for k, _ in rows)
+
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:.6g}"
+        if isinstance(v, list):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        return "none" if v is None else str(v)
+    return "\n".join(f"{k:<{width}}  {fmt(v)}" for k, v in rows)
+
+
+def _g(x: float | None, digits: int = 2) -> str:
+    """``digits`` significant digits; small numbers as ``8.5e-4`` (the README's style)."""
+    if x is None:
+        return "none"
+    if x != 0 and not 1e-2 <= abs(x) < 1e4:
+        return np.format_float_scientific(x, precision=digits - 1, trim="-", exp_digits=1)
+    return f"{x:.{digits}g}"
+
+
+def readme_table(summary: dict) -> str:
+    """The README's "Summary of the default run" table (Markdown) from a ``summary.json``."""
+    s = summary
+    st = s["settings"]
+    a = st["actuators"][0]
+    g_true, g_hat = s["gamma_true"][a - 1], s["gamma_hat_final"][a - 1]
+    det, delay = s["detection_time_s"], s["detection_delay_s"]
+    settle = s["gamma_settling_after_fault_s"]
+    act, act_o = s["activation_time_s"], s["activation_time_oracle_s"]
+    rows = [
+        ("detection delay", "none" if delay is None else f"{delay * 1e3:.3g} ms ({det:.4g} s)", "≤ 20 ms"),
+        ("isolated actuator", str(s["isolated_actuator"]), str(a)),
+        ("healthy observer's residual after the fault", _g(s["max_residual_healthy"]), "< 1e-9"),
+        (f"γ̂{a} final", f"{g_hat:.3g} (error {_g(abs(g_hat - g_true), 1)})", f"{g_true:g}"),
+        (f"γ̂{a} settling into the 1 % band", "none" if settle is None else f"{settle * 1e3:.3g} ms after the fault",
+         "paper ≈ 3 s, target ≤ 0.5 s"),
+        ("online activation", "none" if act is None else f"{act:.4g} s",
+         "paper t_r = 4.9 s, target ≤ 1 s after the fault"),
+        (f"oracle activation (δ_th = {st['delta_th']:g})", "none" if act_o is None else f"{act_o:.4g} s", ""),
+        (f"max \\|x - x_disturbed\\| at {st['stop']:g} s",
+         f"{_g(s['tracking_error_final'])} ({s['tracking_error_final_unaccommodated']:.3g} without accommodation)",
+         "< 1e-2"),
+    ]
+    lines = ["| quantity | value | paper / target |", "|---|---|---|"]
+    lines += [f"| {q} | {v} | {t} |" if t else f"| {q} | {v} | |" for q, v, t in rows]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m ftcfmu.orchestration.report --readme-table SUMMARY.json``: print the README table."""
+    ap = argparse.ArgumentParser(prog="python -m ftcfmu.orchestration.report",
+                                 description="Print the README's summary table from a summary.json.")
+    ap.add_argument("--readme-table", metavar="SUMMARY_JSON", required=True, type=Path)
+    args = ap.parse_args(argv)
+    try:
+        summary = json.loads(args.readme_table.read_text())
+    except (OSError, ValueError) as e:
+        print(f"{ap.prog}: error: {args.readme_table}: {e}", file=sys.stderr)
+        return 2
+    print(readme_table(summary))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,165 @@
+"""The paper's scenario (section 4) as settings, and the system of each run variant.
+
+:class:`Scenario` holds the options of ``ftcfmu run`` (defaults are the
+paper's) and checks them before any FMU runs; :func:`scenario_system` turns
+one variant of it into a :class:`~ftcfmu.orchestration.system.System` of the
+three FMUs (:func:`default_system`, fig. 1).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .system import Component, Connection, Experiment, System
+
+__all__ = ["Scenario", "ScenarioError", "VARIANTS", "CONNECTIONS", "FMU_NAMES", "MAX_SEED",
+           "MAX_WINDOW_SAMPLES", "default_system", "scenario_system"]
+
+N_X, N_Y, N_U = 4, 4, 2
+ESTIMATOR_CODES = {"discrete": 0, "filtered": 1}
+ACTIVATION_CODES = {"settled": 0, "oracle": 1, "immediate": 2, "never": 3}
+VARIANTS = ("nominal", "disturbed", "faulty", "accommodated", "accommodated_oracle")
+FMU_NAMES = {"plant": "VtolPlant.fmu", "uio": "UioBank.fmu", "ctrl": "PimController.fmu"}
+
+#: The noise threshold is calibrated on a run with seed + CALIBRATION_SEED_OFFSET.
+CALIBRATION_SEED_OFFSET = 1000
+#: The plant's ``noise_seed`` is an fmi2Integer (32-bit); the calibration seed must fit too.
+MAX_SEED = 2**31 - 1 - CALIBRATION_SEED_OFFSET
+#: The settled activation test keeps window/h samples of gamma_hat: refuse a window that
+#: would need more (e.g. ``--step 1e-9`` with the default 50 ms window: 5e7 samples).
+MAX_WINDOW_SAMPLES = 100_000
+
+
+class ScenarioError(ValueError):
+    """A scenario option is invalid (raised before any FMU runs)."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Settings of the paper scenario; defaults are the paper's (section 4)."""
+
+    actuators: tuple[int, ...] = (2,)  # 1-based faulty actuators
+    magnitude: tuple[float, ...] = (0.7,)
+    onset: float = 2.0
+    ramp: float = 0.0
+    disturbance: bool = True
+    disturbance_onset: float = 1.0
+    noise_std: float = 0.0
+    seed: int = 0
+    start: float = 0.0
+    stop: float = 7.0
+    step: float = 1e-3
+    estimator: str = "discrete"
+    activation: str = "settled"
+    delta_th: float = 1e-3
+    delta_settle: float = 1e-3
+    window: float = 0.05
+    threshold: float | None = None  # None: 1e-6 noise-free, calibrated with noise
+    hold_time: float = 0.0
+    residual_tau: float = 0.0
+    tau_gamma: float = 0.1
+    calibration_factor: float = 2.0
+    algorithm: str = "gauss-seidel"
+
+    def validate(self) -> None:
+        """Raise :class:`ScenarioError` with a one-line reason (names as the CLI options)."""
+        if not self.actuators:
+            raise ScenarioError("at least one faulty actuator is needed (--actuator)")
+        for a in self.actuators:
+            if a not in range(1, N_U + 1):
+                raise ScenarioError(f"unknown actuator {a}: the VTOL has actuators 1..{N_U}")
+        if len(set(self.actuators)) != len(self.actuators):
+            raise ScenarioError(f"actuator listed twice: {list(self.actuators)}")
+        if len(self.magnitude) not in (1, len(self.actuators)):
+            raise ScenarioError(f"{len(self.magnitude)} magnitudes for {len(self.actuators)} actuators")
+        for g in self.magnitude:
+            if not (0.0 <= g < 1.0):
+                raise ScenarioError(f"fault magnitude gamma = {g} must be in [0, 1)")
+        finite = dict(onset=self.onset, ramp=self.ramp, start=self.start, stop=self.stop, step=self.step,
+                      noise_std=self.noise_std, disturbance_onset=self.disturbance_onset,
+                      delta_th=self.delta_th, delta_settle=self.delta_settle, window=self.window,
+                      hold_time=self.hold_time, residual_tau=self.residual_tau, tau_gamma=self.tau_gamma,
+                      calibration_factor=self.calibration_factor)
+        if self.threshold is not None:
+            finite["threshold"] = self.threshold
+        for k, v in finite.items():
+            if not math.isfinite(v):
+                raise ScenarioError(f"--{k.replace('_', '-')} = {v} must be finite")
+        problem = Experiment(stop=self.stop, step=self.step, start=self.start, algorithm=self.algorithm).problem()
+        if problem:
+            raise ScenarioError(problem)
+        if not 0 <= self.seed <= MAX_SEED:
+            raise ScenarioError(f"--seed {self.seed} must be in [0, {MAX_SEED}] (a 32-bit FMU integer)")
+        if self.ramp < 0:
+            raise ScenarioError(f"ramp = {self.ramp} must be >= 0")
+        if self.noise_std < 0:
+            raise ScenarioError(f"noise std = {self.noise_std} must be >= 0")
+        if self.estimator not in ESTIMATOR_CODES:
+            raise ScenarioError(f"estimator {self.estimator!r} must be one of {sorted(ESTIMATOR_CODES)}")
+        if self.activation not in ACTIVATION_CODES:
+            raise ScenarioError(f"activation {self.activation!r} must be one of {sorted(ACTIVATION_CODES)}")
+        for k in ("delta_th", "delta_settle", "window", "hold_time", "residual_tau", "tau_gamma"):
+            if not (getattr(self, k) >= 0):
+                raise ScenarioError(f"{k} = {getattr(self, k)} must be >= 0")
+        if self.threshold is not None and not (self.threshold >= 0):
+            raise ScenarioError(f"threshold = {self.threshold} must be >= 0")
+        if self.window / self.step > MAX_WINDOW_SAMPLES:
+            raise ScenarioError(f"--window {self.window} / --step {self.step} = {self.window / self.step:.3g} "
+                                f"samples: more than the maximum {MAX_WINDOW_SAMPLES}")
+
+    @property
+    def gammas(self) -> np.ndarray:
+        """Final loss per actuator (0 for healthy ones)."""
+        g = np.zeros(N_U)
+        mags = self.magnitude * len(self.actuators) if len(self.magnitude) == 1 else self.magnitude
+        for a, m in zip(self.actuators, mags):
+            g[a - 1] = m
+        return g
+
+
+CONNECTIONS = (
+    [f"plant.y[{i}] -> uio.y[{i}]" for i in range(1, N_Y + 1)]
+    + [f"uio.x_hat[{i}] -> ctrl.x_hat[{i}]" for i in range(1, N_X + 1)]
+    + [f"uio.gamma_hat[{j}] -> ctrl.gamma_hat[{j}]" for j in range(1, N_U + 1)]
+    + [f"uio.alarm[{j}] -> ctrl.alarm[{j}]" for j in range(1, N_U + 1)]
+    + [f"plant.gamma[{j}] -> ctrl.gamma_true[{j}]" for j in range(1, N_U + 1)]
+    + [f"ctrl.u[{j}] -> plant.u[{j}]" for j in range(1, N_U + 1)]
+    + [f"ctrl.u[{j}] -> uio.u[{j}]" for j in range(1, N_U + 1)]
+)
+
+
+def default_system(fmu_dir: str | Path = "fmus") -> System:
+    """The integrated architecture (fig. 1) with the paper's defaults baked in the FMUs.
+
+    The three FMUs carry the VTOL matrices and the paper's settings as start
+    values, so the system file sets only what a scenario changes; a shared
+    value that a scenario changes (``h``) is set in every FMU by
+    :func:`scenario_system`.
+    """
+    d = Path(fmu_dir)
+    comps = tuple(Component(n, d / f) for n, f in FMU_NAMES.items())
+    conns = tuple(Connection.parse(c) for c in CONNECTIONS)
+    return System(comps, conns, Experiment(stop=7.0, step=1e-3), name="vtol_ftc")
+
+
+def scenario_system(sc: Scenario, variant: str, fmu_dir: str | Path = "fmus",
+                    threshold: float = 1e-6) -> System:
+    """The system of one run variant (see :data:`VARIANTS`)."""
+    g = sc.gammas if variant in ("faulty", "accommodated", "accommodated_oracle") else np.zeros(N_U)
+    dist = sc.disturbance and variant != "nominal"
+    act = {"accommodated": sc.activation, "accommodated_oracle": "oracle"}.get(variant, "never")
+    plant = {**{f"fault_gamma[{j + 1}]": float(g[j]) for j in range(N_U)},
+             **{f"fault_onset[{j + 1}]": sc.onset for j in range(N_U)},
+             **{f"fault_ramp[{j + 1}]": sc.ramp for j in range(N_U)},
+             "dist_enabled": bool(dist), "dist_onset": sc.disturbance_onset,
+             **{f"noise_std[{i + 1}]": sc.noise_std for i in range(N_Y)}, "noise_seed": int(sc.seed)}
+    uio = {"h": sc.step, **{f"threshold[{j + 1}]": float(threshold) for j in range(N_U)},
+           "hold_time": sc.hold_time, "residual_tau": sc.residual_tau, "tau_gamma": sc.tau_gamma,
+           "estimator": ESTIMATOR_CODES[sc.estimator]}
+    ctrl = {"h": sc.step, "activation_test": ACTIVATION_CODES[act], "delta_th": sc.delta_th,
+            "delta_settle": sc.delta_settle, "window": sc.window}
+    system = default_system(fmu_dir).with_parameters({"plant": plant, "uio": uio, "ctrl": ctrl})
+    return system.with_experiment(start=sc.start, stop=sc.stop, step=sc.step, algorithm=sc.algorithm)
