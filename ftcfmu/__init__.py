@@ -15,6 +15,9 @@ The public API is re-exported here and imported lazily, so that importing the co
 
     >>> from ftcfmu import System, run                        # doctest: +SKIP
     >>> rows = run(System.load("out/system.toml"))            # doctest: +SKIP
+
+``System.load`` (or ``ftcfmu.load``) is the one function that reads a system file;
+``Master``, ``run``, ``export_ssp`` and ``export_container`` take the loaded System.
 """
 
 from __future__ import annotations
@@ -31,9 +34,15 @@ _API: dict[str, str] = {
     "Component": "ftcfmu.orchestration.system",
     "Connection": "ftcfmu.orchestration.system",
     "Experiment": "ftcfmu.orchestration.system",
-    "SystemFileError": "ftcfmu.orchestration.system",
+    "load": "ftcfmu.orchestration.system",
     "load_system": "ftcfmu.orchestration.system",
+    "SystemFileError": "ftcfmu.orchestration.errors",
+    "SystemFileWarning": "ftcfmu.orchestration.errors",
     "check_system": "ftcfmu.orchestration.checks",
+    "export_ssp": "ftcfmu.orchestration.ssp",
+    "export_container": "ftcfmu.orchestration.container",
+    "Scenario": "ftcfmu.orchestration.scenario",
+    "run_case_study": "ftcfmu.orchestration.case_study",
     "build_all": "ftcfmu.fmus.build",
 }
 

@@ -34,7 +34,9 @@ OUTPUTS = (*(f"{v}.csv" for v in VARIANTS), "calibration.csv", *FIGURES, "summar
 def clear_outputs(out: Path) -> None:
     """Remove the files of a previous case-study run from ``out`` (nothing else)."""
     for name in OUTPUTS:
-        (out / name).unlink(missing_ok=True)
+        p = out / name
+        if p.is_file() or p.is_symlink():  # a folder of that name is the user's: writing there fails later
+            p.unlink()
 
 
 def ensure_fmus(fmu_dir: Path) -> None:

@@ -1,4 +1,4 @@
-"""The paper's figures 3-8 from the case-study results (matplotlib, Agg)."""
+"""The paper's figures 3-8 from the case-study results (matplotlib's Agg canvas, imported lazily)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -13,13 +13,22 @@ Y_LABELS = ("y1 = horizontal velocity (m/s)", "y2 = vertical velocity (m/s)", "y
             "y4 = x2 + x3 + x4")
 
 
-def _plt():
-    import matplotlib
+class _Figures:
+    """``subplots`` on bare Agg figures: no pyplot state, no GUI backend, one draw per figure."""
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    def __init__(self):
+        from matplotlib.figure import Figure  # imported here: only ``ftcfmu run`` pays for matplotlib
 
-    return plt
+        self._figure = Figure
+
+    def subplots(self, nrows: int = 1, ncols: int = 1, figsize=(9, 4), sharex: bool = False):
+        # constrained layout is solved during the one draw of savefig (tight_layout draws once more)
+        fig = self._figure(figsize=figsize, layout="constrained")
+        axs = fig.subplots(nrows, ncols, sharex=sharex, squeeze=False)
+        return fig, (axs[0, 0] if nrows == ncols == 1 else axs.squeeze())
+
+    def close(self, fig) -> None:
+        fig.clear()
 
 
 def _outputs(ax_rows, runs, labels, styles):
@@ -33,13 +42,12 @@ def _outputs(ax_rows, runs, labels, styles):
 
 def make_figures(results: dict, sc, threshold: float, out: Path) -> list[Path]:
     """Write ``fig3_nominal.png`` ... ``fig8_accommodation.png`` into ``out``."""
-    plt = _plt()
+    plt = _Figures()
     nom, dis, fau, acc = (results[k] for k in ("nominal", "disturbed", "faulty", "accommodated"))
     t = acc["time"]
     paths = []
 
     def save(fig, name):
-        fig.tight_layout()
         p = out / name
         fig.savefig(p, dpi=110)
         plt.close(fig)
