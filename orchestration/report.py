@@ -134,7 +134,7 @@ def readme_table(summary: dict) -> str:
          "paper ≈ 3 s, target ≤ 0.5 s"),
         ("online activation", "none" if act is None else f"{act:.4g} s",
          "paper t_r = 4.9 s, target ≤ 1 s after the fault"),
-        (f"oracle activation (δ_th = {st['delta_th']:g})", "none" if act_o is None else f"{act_o:.4g} s", ""),
+        (f"oracle activation (δ_th = {_g(st['delta_th'], 1)})", "none" if act_o is None else f"{act_o:.4g} s", ""),
         (f"max \\|x - x_disturbed\\| at {st['stop']:g} s",
          f"{_g(s['tracking_error_final'])} ({s['tracking_error_final_unaccommodated']:.3g} without accommodation)",
          "< 1e-2"),

@@ -109,6 +109,18 @@ def test_summary_meets_targets(case):
     assert s["settings"]["stop"] == 7.0 and s["settings"]["actuators"] == [2]
 
 
+def test_readme_summary_table_is_the_generated_one(case):
+    """The README's measured numbers are the command's output for this run (regenerate with it)."""
+    p = subprocess.run([sys.executable, "-m", "ftcfmu.orchestration.report", "--readme-table",
+                        str(case[0] / "summary.json")], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert p.returncode == 0, p.stderr
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split("<!-- summary-table -->\n", 1)[1].split("<!-- /summary-table -->", 1)[0]
+    assert block.strip() == p.stdout.strip(), (
+        "README summary table is stale: python -m ftcfmu.orchestration.report --readme-table out/summary.json")
+
+
 @pytest.mark.parametrize("variant, fault, dist", [("nominal", False, False), ("disturbed", False, True),
                                                   ("faulty", True, True), ("accommodated", True, True)])
 def test_cosimulation_matches_independent_reference(case, variant, fault, dist):
