@@ -22,13 +22,14 @@ class _Figures:
         self._figure = Figure
 
     def subplots(self, nrows: int = 1, ncols: int = 1, figsize=(9, 4), sharex: bool = False):
-        # constrained layout is solved during the one draw of savefig (tight_layout draws once more)
-        fig = self._figure(figsize=figsize, layout="constrained")
+        # fixed margins: tight_layout draws every figure once more and constrained layout
+        # measures every text, together about half of the figures' time
+        fig = self._figure(figsize=figsize)
+        w, h = figsize  # margins in inches, for the tick labels, axis labels and the title
+        fig.subplots_adjust(left=0.9 / w, right=1 - 0.2 / w, bottom=0.6 / h, top=1 - 0.5 / h,
+                            wspace=0.25, hspace=0.2)
         axs = fig.subplots(nrows, ncols, sharex=sharex, squeeze=False)
         return fig, (axs[0, 0] if nrows == ncols == 1 else axs.squeeze())
-
-    def close(self, fig) -> None:
-        fig.clear()
 
 
 def _outputs(ax_rows, runs, labels, styles):
@@ -37,7 +38,7 @@ def _outputs(ax_rows, runs, labels, styles):
             ax.plot(res["time"], res[f"plant.y[{i + 1}]"], st, label=lab, lw=1.2)
         ax.set_ylabel(Y_LABELS[i], fontsize=8)
         ax.grid(alpha=0.3)
-    ax_rows[0].legend(fontsize=8)
+    ax_rows[0].legend(fontsize=8, loc="upper right")  # a fixed place: "best" searches every line
 
 
 def make_figures(results: dict, sc, threshold: float, out: Path) -> list[Path]:
@@ -50,7 +51,6 @@ def make_figures(results: dict, sc, threshold: float, out: Path) -> list[Path]:
     def save(fig, name):
         p = out / name
         fig.savefig(p, dpi=110)
-        plt.close(fig)
         paths.append(p)
 
     # fig 3: nominal outputs and inputs
@@ -83,7 +83,7 @@ def make_figures(results: dict, sc, threshold: float, out: Path) -> list[Path]:
         ax.axhline(threshold, color="r", ls="--", label=f"threshold {threshold:.3g}")
         ax.axvline(sc.onset, color="g", ls=":", label="fault onset")
         ax.set_ylabel(f"UIO{j + 1} residual norm")
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="center right")
         ax.grid(alpha=0.3)
     axs[-1].set_xlabel("t (s)")
     fig.suptitle("Fig. 5 - residuals of the dedicated observers")
@@ -98,7 +98,7 @@ def make_figures(results: dict, sc, threshold: float, out: Path) -> list[Path]:
         ax.plot(t, gh, "r--", label=f"estimated gamma{a}")
         ax7.plot(t, g - gh, "k-", label=f"gamma{a} - gamma_hat{a}")
     ax.set_xlabel("t (s)")
-    ax.legend()
+    ax.legend(loc="upper right")
     ax.grid(alpha=0.3)
     fig.suptitle("Fig. 6 - true and estimated loss of effectiveness")
     save(fig, "fig6_gamma.png")
@@ -106,7 +106,7 @@ def make_figures(results: dict, sc, threshold: float, out: Path) -> list[Path]:
     ax7.axhline(-sc.delta_th, color="r", ls=":")
     ax7.set_xlabel("t (s)")
     ax7.set_yscale("symlog", linthresh=1e-4)
-    ax7.legend()
+    ax7.legend(loc="upper right")
     ax7.grid(alpha=0.3)
     fig7.suptitle("Fig. 7 - estimation error")
     save(fig7, "fig7_estimation_error.png")
