@@ -1,0 +1,192 @@
+"""Per-FMU cost of one ``setReal + doStep + getReal`` cycle under fmpy (a script, not a test).
+
+Each FMU is driven alone with the inputs the in-process core loop
+(:func:`ftcfmu.components.closed_loop.paper_closed_loop`, paper scenario, h = 1 ms)
+gives it, in three phases of the scenario:
+
+* ``healthy``: 1..2 s (disturbance on, no fault yet);
+* ``faulty``: 3..6 s of the run without accommodation (fault detected, gamma estimated);
+* ``accommodated``: 3..6 s of the full architecture (reconfigured gains recomputed on line).
+
+One cycle is one batched ``fmi2SetReal`` of every input, one ``fmi2DoStep`` and one
+batched ``fmi2GetReal`` of every Real output, on fmpy's typed ``fmi2*`` functions with
+value-reference and value arrays built once.  The figure is the best of 3 repeats of
+3000 cycles; a phase shorter than 3000 steps restarts from its FMU state
+(``fmi2SetFMUstate``, untimed) whenever it runs out.  A minimal pythonfmu FMU doing one
+4x4 numpy step with 2 inputs and 10 outputs (stock ``Fmi2Slave`` accessors) is the
+floor: what pythonfmu's wrapper costs per cycle before any model code.
+
+    python benchmarks/bench_fmus.py [--fmus DIR] [--repeat 3] [--cycles 3000]
+
+``--fmus`` defaults to a fresh build into a temporary directory.
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+
+H = 1e-3
+
+MINIMAL = textwrap.dedent('''
+    import numpy as np
+    from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+
+    class Minimal(Fmi2Slave):
+        """x+ = A x + B u, outputs y = x (4) and 6 more entries of [x, u, x]."""
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.A = np.eye(4) * 0.99
+            self.B = np.ones((4, 2)) * 1e-3
+            self.x = np.zeros(4)
+            self.u = np.zeros(2)
+            for k in range(2):
+                self.register_variable(Real(f"u[{k + 1}]", causality=Fmi2Causality.input,
+                                            getter=lambda k=k: self.u[k],
+                                            setter=lambda v, k=k: self.u.__setitem__(k, v)))
+            for k in range(10):
+                self.register_variable(Real(f"y[{k + 1}]", causality=Fmi2Causality.output,
+                                            getter=lambda k=k: self.x[k % 4]))
+
+        def do_step(self, current_time, step_size):
+            self.x = self.A @ self.x + self.B @ self.u
+            return True
+''')
+
+
+def build_minimal(out: Path) -> Path:
+    """Build the floor-reference FMU in a child interpreter (pythonfmu must not run here first)."""
+    src = out / "minimal_src"
+    src.mkdir(parents=True, exist_ok=True)
+    (src / "ftcbench_minimal.py").write_text(MINIMAL)
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(src / "ftcbench_minimal.py"),
+                    "-d", str(out)], check=True, capture_output=True, cwd=src)
+    return out / "Minimal.fmu"
+
+
+def loop_inputs() -> dict[str, dict[str, np.ndarray]]:
+    """Per variant, the core loop's signals named as the FMU inputs see them (row k = t_k)."""
+    from ftcfmu.components.closed_loop import paper_closed_loop
+
+    out = {}
+    for variant, activation in (("faulty", "never"), ("accommodated", "settled")):
+        r, _ = paper_closed_loop(7.0, h=H, activation=activation)
+        prev = lambda a: np.vstack([np.zeros((1, a.shape[1])), a[:-1]])  # noqa: E731 diagnoser outputs of k-1
+        out[variant] = {"VtolPlant": r.u,
+                        "UioBank": np.hstack([r.y, r.u]),
+                        "PimController": np.hstack([r.xhat, prev(r.gamma_hat), prev(r.alarms), r.gamma]),
+                        "Minimal": r.u}
+    return out
+
+
+INPUTS = {"VtolPlant": ["u[1]", "u[2]"],
+          "UioBank": [f"y[{i}]" for i in range(1, 5)] + ["u[1]", "u[2]"],
+          "PimController": ([f"x_hat[{i}]" for i in range(1, 5)] + ["gamma_hat[1]", "gamma_hat[2]"]
+                            + ["alarm[1]", "alarm[2]", "gamma_true[1]", "gamma_true[2]"]),
+          "Minimal": ["u[1]", "u[2]"]}
+PHASES = (("healthy", "faulty", 1000, 2000), ("faulty", "faulty", 3000, 6000),
+          ("accommodated", "accommodated", 3000, 6000))
+
+
+class Driven:
+    """One instantiated FMU with its batched input/output value-reference arrays."""
+
+    def __init__(self, fmu: Path, unzip: Path, name: str):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
+
+        d = extract(str(fmu), unzipdir=str(unzip / name))
+        md = read_model_description(d)
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        outs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+        self.s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                           instanceName=name)
+        self.s.instantiate(loggingOn=False)
+        self.s.setupExperiment(startTime=0.0)
+        self.s.enterInitializationMode()
+        self.s.exitInitializationMode()
+        ins = [vr[n] for n in INPUTS[name]]
+        self.n_in, self.n_out = len(ins), len(outs)
+        self.in_vr = (fmi2ValueReference * self.n_in)(*ins)
+        self.out_vr = (fmi2ValueReference * self.n_out)(*outs)
+        self.in_val = (fmi2Real * self.n_in)()
+        self.out_val = (fmi2Real * self.n_out)()
+        self.can_state = md.coSimulation.canGetAndSetFMUstate
+
+    def cycle(self, row: np.ndarray, k: int) -> None:
+        s = self.s
+        ctypes.memmove(self.in_val, row.ctypes.data, 8 * self.n_in)
+        s.fmi2SetReal(s.component, self.in_vr, self.n_in, self.in_val)
+        s.fmi2DoStep(s.component, k * H, H, 1)
+        s.fmi2GetReal(s.component, self.out_vr, self.n_out, self.out_val)
+
+    def close(self) -> None:
+        self.s.terminate()
+        self.s.freeInstance()
+
+
+def time_phase(fmu: Driven, u: np.ndarray, k0: int, k1: int, repeat: int, cycles: int) -> float:
+    """Best over ``repeat`` of the mean cycle time (s) over ``cycles`` cycles of steps k0..k1."""
+    u = np.ascontiguousarray(u, dtype=float)
+    for k in range(k0):  # reach the phase (untimed)
+        fmu.cycle(u[k], k)
+    state = fmu.s.getFMUstate() if fmu.can_state else None
+    best = np.inf
+    for _ in range(repeat):
+        total, done = 0.0, 0
+        while done < cycles:
+            if state is not None:
+                fmu.s.setFMUstate(state)
+            n = min(cycles - done, k1 - k0) if state is not None else cycles  # no state: run on
+            t = time.perf_counter()
+            for k in range(k0, k0 + n):
+                fmu.cycle(u[k], k)
+            total += time.perf_counter() - t
+            done += n
+        best = min(best, total / done)
+    return best
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--fmus", type=Path, help="directory with the three built FMUs (default: build now)")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--cycles", type=int, default=3000)
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        if args.fmus is None:
+            from ftcfmu.fmus.build import build_all
+
+            args.fmus = tmp / "fmus"
+            build_all(args.fmus)
+        fmus = {n: args.fmus / f"{n}.fmu" for n in ("VtolPlant", "UioBank", "PimController")}
+        fmus["Minimal"] = build_minimal(tmp / "minimal")
+        inputs = loop_inputs()
+        print(f"us per setReal + doStep + getReal cycle (best of {args.repeat} x {args.cycles} cycles, "
+              "batched value references)")
+        print(f"{'FMU':<14}" + "".join(f"{p[0]:>14}" for p in PHASES))
+        for name, path in fmus.items():
+            cells = []
+            for phase, variant, k0, k1 in PHASES:
+                fmu = Driven(path, tmp / "unzip" / phase, name)
+                try:
+                    cells.append(time_phase(fmu, inputs[variant][name], k0, k1, args.repeat, args.cycles))
+                finally:
+                    fmu.close()
+            print(f"{name:<14}" + "".join(f"{1e6 * c:>14.1f}" for c in cells))
+        print("(Minimal: stock pythonfmu FMU, one 4x4 numpy step, 2 inputs, 10 outputs: the wrapper's floor)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
