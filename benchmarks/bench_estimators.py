@@ -3,9 +3,10 @@
 VTOL, eq. (29) disturbance from 1 s, 70 % loss on actuator 2 at 2 s, h = 1 ms,
 stop 4 s, activation 'never' (the loop is the nominal eq. (28) controller for
 every method, so only the estimator differs).  Noise-free, and with noise std
-1e-3 on every output over 5 seeds; for the noisy runs the bank thresholds are
-calibrated on a fault-free noisy run (another seed): 1.5 x the max filtered
-residual norm, residual_tau = 5 ms.
+1e-3 on every output over 5 seeds; for the noisy runs the threshold is
+calibrated on a fault-free noisy run (another seed) by the core's rule
+(:func:`ftcfmu.components.diagnosis.calibrate_threshold`, the one ``ftcfmu run``
+uses), residual_tau = 5 ms.
 
 Reported per method and noise level: settling time of gamma_hat2 into the 1 %
 band (|gamma_hat2 - 0.7| <= 0.007 for good) and, with noise, the 2 % band,
@@ -15,7 +16,7 @@ measured from the fault; final |gamma_hat2 - 0.7|; mean over [3.5, 4] s of
 Note: the 'ydot' method is fed the *exact* noise-free derivative C x' by the
 in-process loop (closed_loop.py), so its noisy figures are optimistic.
 
-    /work/venv/bin/python benchmarks/bench_estimators.py
+    python benchmarks/bench_estimators.py
 """
 from __future__ import annotations
 
@@ -28,9 +29,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ftcfmu.components.closed_loop import paper_closed_loop, settling_time  # noqa: E402
-from ftcfmu.components.diagnosis import ESTIMATORS, DiagnoserConfig  # noqa: E402
+from ftcfmu.components import paper  # noqa: E402
+from ftcfmu.components.diagnosis import ESTIMATORS, DiagnoserConfig, calibrate_threshold  # noqa: E402
 
-H, STOP, T_F, GAMMA = 1e-3, 4.0, 2.0, 0.7
+H, STOP, T_F, GAMMA = paper.H, 4.0, paper.FAULT_ONSET, paper.FAULT_MAGNITUDE
 NOISE = 1e-3
 SEEDS = (1, 2, 3, 4, 5)
 CAL_SEED = 1000
@@ -64,9 +66,8 @@ def main() -> None:
     t0 = time.time()
     # threshold calibration: fault-free, noisy, filtered residual norms
     cal = run("discrete", NOISE, CAL_SEED, threshold=np.inf, faulty=False, residual_tau=RESIDUAL_TAU)
-    thr = 1.5 * cal.norms[:-1].max(axis=0)
-    print(f"calibrated thresholds (1.5 x fault-free max, noise std {NOISE:g}, residual_tau {RESIDUAL_TAU:g} s): "
-          f"{np.array2string(thr, precision=4)}")
+    thr = calibrate_threshold(cal.t[:-1], cal.norms[:-1])  # last row is not stepped
+    print(f"calibrated threshold (core rule, noise std {NOISE:g}, residual_tau {RESIDUAL_TAU:g} s): {thr:.4g}")
     summary = {}
     for method in ESTIMATORS:
         m0 = metrics(run(method, 0.0, 0))  # deterministic: one run stands for every seed

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .diagnosis import Diagnoser, DiagnoserConfig
+from . import paper
 from .lti import vtol_system
 from .pim import PAPER_E, Accommodator, ActivationConfig, PimDesign, paper_reference_model
 from .plant import DiscretePlant, PlantConfig, paper_disturbance, paper_fault
@@ -83,8 +84,8 @@ def simulate_closed_loop(plant: DiscretePlant, diag: Diagnoser, ctrl: Accommodat
         detection_time=float(diag.view(ds, "t_det")[0]), activation_time=ctrl.activation_time(cs), **rec)
 
 
-def paper_closed_loop(stop: float = 7.0, *, h: float = 1e-3, actuator: int = 1, magnitude: float = 0.7,
-                      onset: float = 2.0, fault: bool = True, disturbance: bool = True, noise_std: float = 0.0,
+def paper_closed_loop(stop: float = paper.STOP, *, h: float = paper.H, actuator: int = paper.FAULT_ACTUATOR,
+                      magnitude: float = paper.FAULT_MAGNITUDE, onset: float = paper.FAULT_ONSET, fault: bool = True, disturbance: bool = True, noise_std: float = 0.0,
                       seed: int = 0, activation: str = "settled",
                       diagnoser: DiagnoserConfig | None = None) -> tuple[ClosedLoopResult, Diagnoser]:
     """The paper's scenario (section 4) in-process: VTOL, eq. (28) gains, eq. (29) disturbance, eq. (30) fault.

@@ -41,9 +41,42 @@ import numpy as np
 from .lti import LTISystem, ModelError, zoh
 from .uio import UIODesign, design_bank, design_full_uio
 
-__all__ = ["DiagnoserConfig", "Diagnoser", "DiagnosisOutputs", "ESTIMATORS"]
+__all__ = ["DiagnoserConfig", "Diagnoser", "DiagnosisOutputs", "ESTIMATORS", "ESTIMATOR_CODES",
+           "CALIBRATION_FACTOR", "calibrate_threshold"]
 
 ESTIMATORS = ("discrete", "filtered", "ydot")
+#: Integer code of each estimator (its index): the FMU parameter ``estimator``.
+ESTIMATOR_CODES = {name: code for code, name in enumerate(ESTIMATORS)}
+#: Estimators that need no measured derivative (the ones an FMU can run on its inputs).
+SAMPLED_ESTIMATORS = tuple(m for m in ESTIMATORS if m != "ydot")
+
+CALIBRATION_FACTOR = 2.0  #: threshold = factor x largest fault-free residual norm
+CALIBRATION_SKIP = 0.1  #: observer start-up excluded from the calibration (s)
+
+
+def calibrate_threshold(t: np.ndarray, norms: np.ndarray, *, factor: float = CALIBRATION_FACTOR,
+                        skip: float = CALIBRATION_SKIP) -> float:
+    """Residual threshold from a fault-free run: ``factor`` x its largest residual norm.
+
+    Parameters
+    ----------
+    t : (T,) sample times of the run.
+    norms : (T,) or (T, p) evaluated residual norms of the bank observers.
+    factor : margin over the largest norm (> 0).
+    skip : the samples before ``t[0] + skip`` (observer start-up) are ignored.
+
+    Returns
+    -------
+    float
+        One threshold for every bank observer.
+    """
+    if not (factor > 0 and np.isfinite(factor)):
+        raise ModelError(f"calibration factor = {factor} must be finite and > 0")
+    t = np.asarray(t, float)
+    keep = t >= t[0] + skip
+    if not keep.any():
+        raise ModelError(f"calibration run of {t[-1] - t[0]} s is shorter than its start-up skip {skip} s")
+    return float(factor * np.max(np.asarray(norms, float)[keep]))
 
 
 @dataclass(frozen=True)
@@ -91,6 +124,7 @@ class DiagnoserConfig:
             (self.u_min > 0, f"u_min = {self.u_min} must be > 0"),
             (0 <= self.gamma_max < 1, f"gamma_max = {self.gamma_max} must be in [0, 1)"),
             (np.all(np.asarray(self.threshold, float) >= 0), f"threshold = {self.threshold} must be >= 0"),
+            (self.disturbance_order in (0, 1), f"disturbance_order = {self.disturbance_order} must be 0 or 1"),
         ]
         for ok, msg in checks:
             if not ok:

@@ -17,15 +17,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import paper
 from .lti import LTISystem, ModelError, as_matrix
 
 __all__ = ["PAPER_KN", "PAPER_E", "ReferenceModel", "PimDesign", "Reconfiguration", "reconfigure",
            "paper_reference_model", "nominal_gains", "ActivationConfig", "Activation", "ACTIVATION_TESTS",
+           "ACTIVATION_CODES",
            "Accommodator"]
 
-PAPER_KN = np.array([[7.5417, 0.5117, -1.8532, -7.5164],
-                     [4.4390, 0.3060, -0.9332, -3.7883]])  # eq. (28)
-PAPER_E = np.array([0.5, 1.0])  # G_n e of eq. (28)
+PAPER_KN = paper.KN  # eq. (28)
+PAPER_E = paper.E  # G_n e of eq. (28)
 
 
 @dataclass(frozen=True)
@@ -113,6 +114,8 @@ class PimDesign:
 
 
 ACTIVATION_TESTS = ("settled", "oracle", "immediate", "never")
+#: Integer code of each activation test (its index): the FMU parameter ``activation_test``.
+ACTIVATION_CODES = {name: code for code, name in enumerate(ACTIVATION_TESTS)}
 
 
 @dataclass(frozen=True)
@@ -152,6 +155,8 @@ class Activation:
     h: float
 
     def __post_init__(self) -> None:
+        if not (self.h > 0 and np.isfinite(self.h)):
+            raise ModelError(f"sampling period h = {self.h} must be finite and > 0")
         self.nwin = max(1, int(round(self.config.window / self.h)))
         # layout: [active, t_act, count, ring(nwin * p)]
         self.state_size = 3 + self.nwin * self.p

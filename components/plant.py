@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import paper
 from .lti import LTISystem, ModelError, as_matrix, zoh_affine
 
 __all__ = ["ActuatorFault", "Disturbance", "PlantConfig", "DiscretePlant", "paper_disturbance", "paper_fault"]
@@ -91,12 +92,13 @@ class Disturbance:
         return self.gain @ x + self.bias
 
 
-def paper_disturbance(onset: float = 1.0) -> Disturbance:
+def paper_disturbance(onset: float = paper.DISTURBANCE_ONSET) -> Disturbance:
     """Eq. (29): ``d = 0.5 x2 + 0.2 x3`` from 1 s, entering through ``D = e3``."""
-    return Disturbance(gain=[[0.0, 0.5, 0.2, 0.0]], bias=[0.0], onset=onset)
+    return Disturbance(gain=paper.DISTURBANCE_GAIN, bias=paper.DISTURBANCE_BIAS, onset=onset)
 
 
-def paper_fault(magnitude: float = 0.7, onset: float = 2.0, actuator: int = 1) -> ActuatorFault:
+def paper_fault(magnitude: float = paper.FAULT_MAGNITUDE, onset: float = paper.FAULT_ONSET,
+                actuator: int = paper.FAULT_ACTUATOR) -> ActuatorFault:
     """Eq. (30): 70 % loss of actuator 2 from 2 s (``actuator`` is 0-based)."""
     return ActuatorFault(actuator=actuator, magnitude=magnitude, onset=onset)
 
@@ -126,7 +128,9 @@ class PlantConfig:
         std = np.zeros(s.m) if self.noise_std is None else np.broadcast_to(np.array(self.noise_std, float), (s.m,)).copy()
         bad = np.flatnonzero(~(np.isfinite(std) & (std >= 0)))
         if bad.size:
-            raise ModelError(f"noise std of y[{bad[0] + 1}] = {std[bad[0]]} must be finite and >= 0")
+            raise ModelError(f"noise_std[{bad[0] + 1}] = {std[bad[0]]} must be finite and >= 0")
+        if not (isinstance(self.seed, (int, np.integer)) and self.seed >= 0):
+            raise ModelError(f"noise seed = {self.seed} must be an integer >= 0")
         std.setflags(write=False)
         object.__setattr__(self, "noise_std", std)
         x0 = np.zeros(s.n) if self.x0 is None else np.array(self.x0, float).reshape(-1)

@@ -18,7 +18,13 @@ from typing import Sequence
 
 import numpy as np
 
+from ftcfmu.components import paper
 from ftcfmu.components.closed_loop import settling_time
+from ftcfmu.components.diagnosis import CALIBRATION_FACTOR, ESTIMATOR_CODES, SAMPLED_ESTIMATORS, DiagnoserConfig
+from ftcfmu.components.diagnosis import calibrate_threshold as threshold_from_run
+from ftcfmu.components.lti import ModelError
+from ftcfmu.components.pim import ACTIVATION_CODES, ActivationConfig
+from ftcfmu.components.plant import ActuatorFault
 
 from .system import Component, Connection, Experiment, System
 
@@ -26,8 +32,6 @@ __all__ = ["Scenario", "default_system", "scenario_system", "run_case_study", "s
            "ScenarioError", "VARIANTS"]
 
 N_X, N_Y, N_U = 4, 4, 2
-ESTIMATOR_CODES = {"discrete": 0, "filtered": 1}
-ACTIVATION_CODES = {"settled": 0, "oracle": 1, "immediate": 2, "never": 3}
 VARIANTS = ("nominal", "disturbed", "faulty", "accommodated", "accommodated_oracle")
 FMU_NAMES = {"plant": "VtolPlant.fmu", "uio": "UioBank.fmu", "ctrl": "PimController.fmu"}
 
@@ -41,26 +45,26 @@ class Scenario:
     """Settings of the paper scenario; defaults are the paper's (section 4)."""
 
     actuators: tuple[int, ...] = (2,)  # 1-based faulty actuators
-    magnitude: tuple[float, ...] = (0.7,)
-    onset: float = 2.0
+    magnitude: tuple[float, ...] = (paper.FAULT_MAGNITUDE,)
+    onset: float = paper.FAULT_ONSET
     ramp: float = 0.0
     disturbance: bool = True
-    disturbance_onset: float = 1.0
+    disturbance_onset: float = paper.DISTURBANCE_ONSET
     noise_std: float = 0.0
     seed: int = 0
     start: float = 0.0
-    stop: float = 7.0
-    step: float = 1e-3
+    stop: float = paper.STOP
+    step: float = paper.H
     estimator: str = "discrete"
     activation: str = "settled"
-    delta_th: float = 1e-3
-    delta_settle: float = 1e-3
-    window: float = 0.05
-    threshold: float | None = None  # None: 1e-6 noise-free, calibrated with noise
-    hold_time: float = 0.0
-    residual_tau: float = 0.0
-    tau_gamma: float = 0.1
-    calibration_factor: float = 2.0
+    delta_th: float = ActivationConfig.delta_th
+    delta_settle: float = ActivationConfig.delta_settle
+    window: float = ActivationConfig.window
+    threshold: float | None = None  # None: the core's noise-free default (1e-6), calibrated with noise
+    hold_time: float = DiagnoserConfig.hold_time
+    residual_tau: float = DiagnoserConfig.residual_tau
+    tau_gamma: float = DiagnoserConfig.tau_gamma
+    calibration_factor: float = CALIBRATION_FACTOR
     algorithm: str = "gauss-seidel"
 
     def validate(self) -> None:
@@ -75,8 +79,10 @@ class Scenario:
         if len(self.magnitude) not in (1, len(self.actuators)):
             raise ScenarioError(f"{len(self.magnitude)} magnitudes for {len(self.actuators)} actuators")
         for g in self.magnitude:
-            if not (0.0 <= g < 1.0):
-                raise ScenarioError(f"fault magnitude gamma = {g} must be in [0, 1)")
+            try:  # the core's fault model owns the rule gamma in [0, 1)
+                ActuatorFault(self.actuators[0] - 1, g, 0.0)
+            except ModelError as exc:
+                raise ScenarioError(str(exc)) from None
         finite = dict(onset=self.onset, ramp=self.ramp, start=self.start, stop=self.stop, step=self.step,
                       noise_std=self.noise_std, disturbance_onset=self.disturbance_onset)
         for k, v in finite.items():
@@ -89,8 +95,8 @@ class Scenario:
             raise ScenarioError(f"ramp = {self.ramp} must be >= 0")
         if self.noise_std < 0:
             raise ScenarioError(f"noise std = {self.noise_std} must be >= 0")
-        if self.estimator not in ESTIMATOR_CODES:
-            raise ScenarioError(f"estimator {self.estimator!r} must be one of {sorted(ESTIMATOR_CODES)}")
+        if self.estimator not in SAMPLED_ESTIMATORS:
+            raise ScenarioError(f"estimator {self.estimator!r} must be one of {sorted(SAMPLED_ESTIMATORS)}")
         if self.activation not in ACTIVATION_CODES:
             raise ScenarioError(f"activation {self.activation!r} must be one of {sorted(ACTIVATION_CODES)}")
         for k in ("delta_th", "delta_settle", "window", "hold_time", "residual_tau", "tau_gamma"):
@@ -135,7 +141,7 @@ def default_system(fmu_dir: str | Path = "fmus") -> System:
     d = Path(fmu_dir)
     comps = tuple(Component(n, d / f) for n, f in FMU_NAMES.items())
     conns = tuple(Connection.parse(c) for c in CONNECTIONS)
-    return System(comps, conns, Experiment(stop=7.0, step=1e-3), name="vtol_ftc")
+    return System(comps, conns, Experiment(stop=paper.STOP, step=paper.H), name="vtol_ftc")
 
 
 def scenario_system(sc: Scenario, variant: str, fmu_dir: str | Path = "fmus",
@@ -203,9 +209,8 @@ def calibrate_threshold(sc: Scenario, fmu_dir: Path, out: Path) -> float:
     cal = replace(sc, seed=sc.seed + 1000)
     system = scenario_system(cal, "disturbed", fmu_dir, threshold=1e9)
     res = run(system, out_dir=out, csv_name="calibration.csv")
-    keep = res["time"] >= sc.start + 0.1
-    peak = max(float(np.max(res[f"uio.r_norm[{j + 1}]"][keep])) for j in range(N_U))
-    return sc.calibration_factor * peak
+    norms = np.column_stack([res[f"uio.r_norm[{j + 1}]"] for j in range(N_U)])
+    return threshold_from_run(res["time"], norms, factor=sc.calibration_factor)
 
 
 def run_case_study(sc: Scenario, out: Path, fmu_dir: Path = Path("fmus")) -> dict:
@@ -220,7 +225,7 @@ def run_case_study(sc: Scenario, out: Path, fmu_dir: Path = Path("fmus")) -> dic
     elif sc.noise_std > 0:
         thr = calibrate_threshold(sc, fmu_dir, out)
     else:
-        thr = 1e-6
+        thr = float(DiagnoserConfig.threshold)
     results = {}
     for v in VARIANTS:
         system = scenario_system(sc, v, fmu_dir, threshold=thr)
@@ -353,7 +358,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         if getattr(args, k) is None:
             setattr(args, k, v if args.noise_std > 0 else getattr(d, k))
     acts = tuple(args.actuator or (2,))
-    mags = tuple(args.magnitude or (0.7,))
+    mags = tuple(args.magnitude or (paper.FAULT_MAGNITUDE,))
     return Scenario(actuators=acts, magnitude=mags, onset=args.onset, ramp=args.ramp,
                     disturbance=not args.no_disturbance, noise_std=args.noise_std, seed=args.seed,
                     stop=args.stop, step=args.step, estimator=args.estimator, activation=args.activation,

@@ -188,3 +188,17 @@ def test_diagnoser_config_errors():
     d = Diagnoser(s, DiagnoserConfig(method="ydot"))
     with pytest.raises(ModelError, match="ydot"):
         d.step(d.initial_state(), 0.0, np.zeros(4), np.zeros(2))
+
+
+def test_calibrate_threshold_ignores_startup():
+    """A start-up transient (first 0.1 s) does not set the threshold; the largest later norm does."""
+    from ftcfmu.components.diagnosis import calibrate_threshold
+
+    t = 1.0 + H * np.arange(1001)
+    norms = np.column_stack([np.full(t.size, 1e-4), np.full(t.size, 2e-4)])
+    norms[:50, 0] = 5.0  # transient inside the skipped start-up
+    norms[700, 1] = 3e-4
+    assert calibrate_threshold(t, norms, factor=2.0) == pytest.approx(6e-4, rel=1e-12)
+    assert calibrate_threshold(t, norms, factor=2.0, skip=0.0) == pytest.approx(10.0, rel=1e-12)
+    with pytest.raises(ModelError, match="factor"):
+        calibrate_threshold(t, norms, factor=0.0)

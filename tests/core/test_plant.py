@@ -30,7 +30,7 @@ def test_model_shape_errors(kw, match):
     (lambda: ActuatorFault(1, 1.0, 2.0), r"gamma\[2\] = 1.0 must be in \[0, 1\)"),
     (lambda: ActuatorFault(0, -0.1, 2.0), r"gamma\[1\]"),
     (lambda: PlantConfig(vtol_system(), faults=(ActuatorFault(2, 0.5, 1.0),)), "actuators 1..2"),
-    (lambda: PlantConfig(vtol_system(), noise_std=[0, -1e-3, 0, 0]), r"noise std of y\[2\]"),
+    (lambda: PlantConfig(vtol_system(), noise_std=[0, -1e-3, 0, 0]), r"noise_std\[2\] = -0.001 must be finite and >= 0"),
     (lambda: PlantConfig(vtol_system(), disturbance=Disturbance([[1.0, 2.0]], [0.0], 1.0)), "disturbance gain"),
 ])
 def test_bad_plant_parameters(make, match):
