@@ -54,13 +54,13 @@ def simulate_closed_loop(plant: DiscretePlant, diag: Diagnoser, ctrl: Accommodat
     nsteps = int(round((stop - t0) / h))
     s = plant.config.system
     T = nsteps + 1
-    rec = {k: np.zeros((T, d)) for k, d in
-           dict(x=s.n, y=s.m, u=s.p, xhat=s.n, gamma=s.p, gamma_hat=s.p, fhat=s.p, norms=s.p, alarms=s.p).items()}
-    iso, mode = np.zeros(T), np.zeros(T)
+    rec = {k: np.zeros((T, d)) for k, d in dict(x=s.n, y=s.m, u=s.p, xhat=s.n, gamma=s.p).items()}
+    mode = np.zeros(T)
+    D, L = np.zeros((T, diag.state_size)), diag.layout  # row k: diagnoser state after step k
     x = plant.config.x0.copy()
     rng = plant.noise_rng()
     ds, cs = diag.initial_state(), ctrl.initial_state()
-    gh, alarms = np.zeros(s.p), np.zeros(s.p)
+    ydot_needed = diag.config.method == "ydot"
     for k in range(T):
         t = t0 + k * h
         y = plant.output(x, plant.draw_noise(rng))
@@ -70,18 +70,18 @@ def simulate_closed_loop(plant: DiscretePlant, diag: Diagnoser, ctrl: Accommodat
         rec["x"][k], rec["y"][k], rec["u"][k], rec["xhat"][k], rec["gamma"][k] = x, y, u, xh, g
         mode[k] = ctrl.active(cs)
         if k == nsteps:
-            rec["gamma_hat"][k], rec["alarms"][k] = gh, alarms
             break
-        cs = ctrl.step(cs, t, gh, alarms, g if oracle else None)
-        ydot = s.C @ plant.derivative(x, u, t) if diag.config.method == "ydot" else None
-        ds, out = diag.step(ds, t, y, u, ydot)
-        gh, alarms = out.gamma_hat, out.alarms
-        rec["gamma_hat"][k], rec["fhat"][k], rec["norms"][k], rec["alarms"][k] = gh, out.fhat, out.norms, alarms
-        iso[k] = out.isolated
+        # the controller sees the diagnoser outputs of the previous step
+        cs = ctrl.step(cs, t, ds[L.gamma_hat], ds[L.alarm], g if oracle else None)
+        ds = diag.step(ds, t, y, u, s.C @ plant.derivative(x, u, t) if ydot_needed else None)
+        D[k] = ds
         x = plant.step(x, u, t, h)
+    if nsteps > 0:  # the last row is not stepped: it holds the latest estimates and alarms
+        D[nsteps, L.gamma_hat], D[nsteps, L.alarm] = D[nsteps - 1, L.gamma_hat], D[nsteps - 1, L.alarm]
     return ClosedLoopResult(
-        t=t0 + h * np.arange(T), isolated=iso, mode=mode,
-        detection_time=float(diag.view(ds, "t_det")[0]), activation_time=ctrl.activation_time(cs), **rec)
+        t=t0 + h * np.arange(T), mode=mode, gamma_hat=D[:, L.gamma_hat], fhat=D[:, L.fhat], norms=D[:, L.norm_f],
+        alarms=D[:, L.alarm], isolated=D[:, L.isolated], detection_time=diag.detection_time(ds),
+        activation_time=ctrl.activation_time(cs), **rec)
 
 
 def paper_closed_loop(stop: float = paper.STOP, *, h: float = paper.H, actuator: int = paper.FAULT_ACTUATOR,

@@ -29,8 +29,8 @@ input ``u_k`` applied over ``[t_k, t_k + h)``:
   ``[0, gamma_max]`` and reported for isolated actuators only.
 
 All state lives in one flat vector (:meth:`Diagnoser.initial_state`), so that
-stepping is a pure function ``(state, y, u) -> (state, outputs)`` and an FMU
-state is a copy of that vector.
+stepping is a pure function ``(state, y, u) -> state`` (the outputs are part of the state,
+:meth:`Diagnoser.outputs`) and an FMU state is a copy of that vector.
 """
 from __future__ import annotations
 
@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .layout import Layout
 from .lti import LTISystem, ModelError, zoh
 from .uio import UIODesign, design_bank, design_full_uio
 
@@ -147,7 +148,16 @@ class DiagnosisOutputs:
 
 @dataclass
 class Diagnoser:
-    """UIO bank + full UIO + fault and gamma estimation, stepping on samples."""
+    """UIO bank + full UIO + fault and gamma estimation, stepping on samples.
+
+    State: one flat vector named by :attr:`layout` (observer states first, then
+    the previous-sample memory of the discrete estimator, the residual
+    evaluation, the gamma least squares and the outputs of the last step).
+    Between events the observers and the discrete fault estimate are linear in
+    ``(observer states, memory, y, u)``: :meth:`step` evaluates all of them with
+    one stacked matrix (:attr:`step_map`), then runs the nonlinear jobs (alarm
+    latch, gamma ratio) on the results.
+    """
 
     system: LTISystem
     config: DiagnoserConfig = field(default_factory=DiagnoserConfig)
@@ -158,6 +168,7 @@ class Diagnoser:
                                                             disturbance_order=c.disturbance_order)
         self.full: UIODesign = design_full_uio(s, c.full_poles, domain="d", h=c.h)
         thr = np.broadcast_to(np.asarray(c.threshold, float), (s.p,)).copy()
+        thr.setflags(write=False)
         self.threshold = thr
         self._alpha_r = np.exp(-c.h / c.residual_tau) if c.residual_tau > 0 else 0.0
         self._alpha_g = np.exp(-c.h / c.tau_gamma) if c.tau_gamma > 0 else 0.0
@@ -176,146 +187,209 @@ class Diagnoser:
             self._G1 = (-U2 @ CN @ fc.F - Ab[r + s.l:, :r] + Ab[r + s.l:, r:] @ fc.U1 @ CN) / sc
             self._G2 = (-U2 @ CN @ fc.G - Ab[r + s.l:, r:] @ fc.U1) / sc
             self._alpha_f = np.exp(-c.h / c.tau) if c.method == "filtered" else 0.0
-        self._layout()
+        self._make_layout()
+        self._make_maps()
 
     # ----------------------------------------------------------- state vector
-    def _layout(self) -> None:
-        s = self.system
-        sizes = [("w_bank", sum(b.order for b in self.bank)), ("w_full", self.full.order),
-                 ("norm_f", s.p), ("above", s.p), ("alarm", s.p), ("t_det", 1), ("k", 1),
-                 ("w_prev", self.full.order), ("x2_prev", self.full.q), ("u_prev", s.p), ("u_prev2", s.p), ("have_prev", 1),
-                 ("S_fu", s.p), ("S_uu", s.p), ("S_w", s.p), ("fhat", s.p), ("gamma", s.p)]
+    def _make_layout(self) -> None:
+        s, p = self.system, self.system.p
+        parts = [  # the linear part, written by the step map in one go:
+                 ("w_bank", sum(b.order for b in self.bank)), ("w_full", self.full.order),  # observers
+                 ("w_prev", self.full.order), ("x2_prev", self.full.q), ("u_prev", p), ("u_prev2", p),  # memory
+                 ("residuals", p * s.m), ("xhat", s.n), ("fhat", p),  # evaluations at t_k
+                 # the rest: counters, residual evaluation and latched alarms, gamma least squares
+                 ("have_prev", None), ("k", None),
+                 ("norm_f", p), ("above", p), ("alarm", p), ("t_det", None), ("isolated", None),
+                 ("S_fu", p), ("S_uu", p), ("S_w", p), ("gamma", p), ("gamma_hat", p)]
         if self.config.method in ("filtered", "ydot"):
-            sizes += [("w_c", self.full_c.order), ("y_f", s.m), ("w_f", self.full_c.order), ("u_f", s.p)]
-        self._slices, i = {}, 0
-        for name, size in sizes:
-            self._slices[name] = slice(i, i + size)
-            i += size
-        self.state_size = i
+            parts += [("w_c", self.full_c.order), ("y_f", s.m), ("w_f", self.full_c.order), ("u_f", p)]
+        self.layout = Layout(parts)
+        self.state_size = self.layout.size
 
-    def view(self, state: np.ndarray, name: str) -> np.ndarray:
-        """A named part of a state vector (a view: writes go to ``state``)."""
-        return state[self._slices[name]]
+    def _make_maps(self) -> None:
+        """Stack every linear map of a step into one matrix over ``z = [state[linear], y, u]``.
+
+        ``step_map`` gives the state's linear part (named by the layout from
+        ``w_bank`` to ``fhat``) after the step: the observers at k + 1 (eq. 19),
+        the previous-sample memory, the bank residuals and ``xhat`` (eq. 21) at
+        t_k and the discrete fault estimate of eq. (22) ``vhat_{k-1}[l:] -
+        u_{k-1}``.  ``instant_map`` holds the rows of the feedthrough outputs
+        (``xhat``, residuals) over ``[w_bank, w_full, y]``.
+        """
+        s, full, L = self.system, self.full, self.layout
+        m, p, l, r = s.m, s.p, s.l, full.order
+        self._linear = L.span("w_bank", "fhat")
+        nlin = self._linear.stop
+        cols = Layout([("state", nlin), ("y", m), ("u", p)])
+        M = np.zeros((nlin, cols.size))
+        Y, U = cols.y, cols.u
+        # bank: r_i = Q (U3 y - C~1 w_i), w_i+ = F w_i + G y + H u_known (eq. 19)
+        i0 = L.w_bank.start
+        for i, b in enumerate(self.bank):
+            wi = slice(i0, i0 + b.order)
+            ri = slice(L.residuals.start + i * m, L.residuals.start + (i + 1) * m)
+            M[ri, Y] = b.Q @ b.U3
+            M[ri, wi] = -b.Q @ b.C1t
+            M[wi, wi] = b.F
+            M[wi, Y] = b.G
+            M[wi, U.start + b.known_idx] = b.H
+            i0 += b.order
+        # full observer: xbar2 = U1 (y - C N w), xhat = T [w; xbar2], w+ = F w + G y (no known input)
+        x2 = np.zeros((full.q, cols.size))
+        x2[:, Y] = full.U1
+        x2[:, L.w_full] = -full.U1 @ full.CN
+        M[L.xhat] = full.T[:, r:] @ x2
+        M[L.xhat, L.w_full] += full.T[:, :r]
+        M[L.w_full, L.w_full] = full.F
+        M[L.w_full, Y] = full.G
+        # memory for the next sample
+        M[L.w_prev, L.w_full] = np.eye(r)
+        M[L.x2_prev] = x2
+        M[L.u_prev, U] = np.eye(p)
+        M[L.u_prev2, L.u_prev] = np.eye(p)
+        # discrete eq. (22): vhat_{k-1} = (xbar2_k - Abar21 w_{k-1} - Abar22 xbar2_{k-1}) / scale
+        v = x2.copy()
+        v[:, L.w_prev] -= full.Abar[r:, :r]
+        v[:, L.x2_prev] -= full.Abar[r:, r:]
+        v /= full.scale[:, None]
+        M[L.fhat] = v[l:]
+        M[L.fhat, L.u_prev] -= np.eye(p)
+        M.setflags(write=False)
+        self.step_map, self.step_cols = M, cols
+        w = L.span("w_bank", "w_full")
+        rows = np.r_[np.arange(L.xhat.start, L.xhat.stop), np.arange(L.residuals.start, L.residuals.stop)]
+        self.instant_map = np.hstack([M[rows, w], M[rows, Y]])
+        self.instant_map.setflags(write=False)
+        # residual norms: sum of squares per observer as one product
+        self._block_sum = np.kron(np.eye(p), np.ones(m))
+        self._z = np.zeros(cols.size)  # scratch input of the step map (overwritten each step)
+        self._zi = np.zeros(w.stop + m)  # scratch input of the instantaneous map
 
     def initial_state(self, w0_bank=None, w0_full=None) -> np.ndarray:
         """State at t0: observers at 0 (or the given values), no alarm, no estimate."""
+        L = self.layout
         st = np.zeros(self.state_size)
-        self.view(st, "t_det")[:] = np.nan
+        st[L.t_det] = np.nan
         if w0_bank is not None:
-            self.view(st, "w_bank")[:] = w0_bank
+            st[L.w_bank] = w0_bank
         if w0_full is not None:
-            self.view(st, "w_full")[:] = w0_full
+            st[L.w_full] = w0_full
         return st
 
     # ------------------------------------------------------- instantaneous maps
+    def instant(self, state: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """``[xhat (n), residuals (p*m)]`` at the current sample (direct feedthrough of ``y``)."""
+        zi, nw = self._zi, self._zi.size - self.system.m
+        zi[:nw] = state[:nw]
+        zi[nw:] = y
+        return self.instant_map @ zi
+
     def xhat(self, state: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Eq. (21) from the current full-observer state and ``y`` (direct feedthrough)."""
-        return self.full.xhat(self.view(state, "w_full"), y)
+        return self.instant(state, y)[:self.system.n]
 
     def residuals(self, state: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Residual vectors ``r_i = y - C xhat_i`` of the bank, shape (p, m)."""
-        wb = self.view(state, "w_bank")
-        out, i = [], 0
-        for b in self.bank:
-            out.append(b.residual(wb[i:i + b.order], y))
-            i += b.order
-        return np.array(out)
+        return self.instant(state, y)[self.system.n:].reshape(self.system.p, self.system.m)
 
     # ----------------------------------------------------------------- stepping
     def step(self, state: np.ndarray, t: float, y: np.ndarray, u: np.ndarray,
-             ydot: np.ndarray | None = None) -> tuple[np.ndarray, DiagnosisOutputs]:
-        """Advance one sample: evaluate at ``t_k`` with ``y_k``, update to ``k + 1``.
+             ydot: np.ndarray | None = None) -> np.ndarray:
+        """Advance one sample: evaluate at ``t_k`` with ``y_k``, update to ``k + 1`` (pure).
 
-        Returns the new state and the outputs known after the step (residuals
-        and alarms of ``t_k``, the latest ``fhat`` and ``gamma_hat``).
+        Returns the new state; its outputs part (see :meth:`outputs`) holds the
+        residuals, alarms and ``xhat`` of ``t_k`` and the latest ``fhat`` and
+        ``gamma_hat``.
         """
-        s, c = self.system, self.config
-        y = np.asarray(y, float)
-        u = np.asarray(u, float)
+        L, lin, z = self.layout, self._linear, self._z
+        z[lin] = state[lin]
+        z[self.step_cols.y] = y
+        z[self.step_cols.u] = u
         st = state.copy()
-        V = lambda name: self.view(st, name)  # noqa: E731
-        # --- residual evaluation at t_k (bank)
-        res = self.residuals(state, y)
-        wf = V("w_full")
-        x2 = self.full.xbar2(wf, y)
-        xh = self.full.xhat(wf, y, x2)
-        raw = np.linalg.norm(res, axis=1)
-        nf = V("norm_f")
-        nf[:] = self._alpha_r * nf + (1.0 - self._alpha_r) * raw
-        above = V("above")
-        above[:] = np.where(nf > self.threshold, above + 1, 0)
-        alarm = V("alarm")
-        newly = (alarm == 0) & (above > self._hold_steps)
-        alarm[newly] = 1.0
-        if newly.any() and np.isnan(V("t_det")[0]):
-            V("t_det")[0] = t
-            V("S_fu")[:] = 0.0  # gamma estimation window restarts at detection
-            V("S_uu")[:] = 0.0
-            V("S_w")[:] = 0.0
-        # --- fault estimate (eq. 22)
-        fhat, u_ref, z = None, None, None
-        if c.method == "discrete":
-            if V("have_prev")[0] >= 2:
-                z = V("u_prev2").copy()  # instrument: uncorrelated with the noise in fhat_{k-1}
-            if V("have_prev")[0]:
-                r = self.full.order
-                Ab = self.full.Abar
-                v = (x2 - Ab[r:, :r] @ V("w_prev") - Ab[r:, r:] @ V("x2_prev")) / self.full.scale
-                u_ref = V("u_prev").copy()
-                fhat = v[s.l:] - u_ref
-            V("w_prev")[:] = wf
-            V("x2_prev")[:] = x2
-            V("u_prev2")[:] = V("u_prev")
-            V("u_prev")[:] = u
-            V("have_prev")[0] = min(V("have_prev")[0] + 1.0, 2.0)
-        else:
-            wc = V("w_c")
-            if c.method == "ydot":
-                if ydot is None:
-                    raise ModelError("the 'ydot' estimator needs the measured derivative ydot")
-                fhat = self._U2 @ np.asarray(ydot, float) + self._G1 @ wc + self._G2 @ y - u
-                u_ref = u
+        st[lin] = self.step_map @ z  # observers, memory, residuals, xhat, discrete fhat
+        self._latch_alarms(st, t)
+        have = state[L.have_prev]
+        if self.config.method == "discrete":
+            st[L.have_prev] = min(have + 1.0, 2.0)
+            if not have:  # eq. (22) needs one previous sample
+                st[L.fhat] = state[L.fhat]
+                fhat = None
             else:
-                a = self._alpha_f
-                yf, wfl, uf = V("y_f"), V("w_f"), V("u_f")
-                if V("have_prev")[0] == 0:
-                    yf[:], wfl[:], uf[:] = y, wc, u
-                    V("have_prev")[0] = 1.0
-                fhat = self._U2 @ (y - yf) / c.tau + self._G1 @ wfl + self._G2 @ yf - uf
-                u_ref = uf.copy()
-                yf[:] = a * yf + (1 - a) * y
-                wfl[:] = a * wfl + (1 - a) * wc
-                uf[:] = a * uf + (1 - a) * u
-            wc[:] = self._wc_Phi @ wc + self._wc_G @ y
-        # --- gamma estimate (eq. 24 corrected, windowed least squares)
-        if fhat is not None:
-            V("fhat")[:] = fhat
-            z = u_ref if z is None else z
-            if not np.isnan(V("t_det")[0]):
-                ag = self._alpha_g
-                Sfu, Suu = V("S_fu"), V("S_uu")
-                Sfu[:] = ag * Sfu + fhat * z
-                Suu[:] = ag * Suu + u_ref * z
-                W = V("S_w")
-                W[:] = ag * W + 1.0
-                ok = Suu > W * c.u_min ** 2  # mean of u^2 over the window
-                g = V("gamma")
-                g[ok] = np.clip(-Sfu[ok] / Suu[ok], 0.0, c.gamma_max)
-        # --- observer updates to k + 1
-        wb, i = V("w_bank"), 0
-        for b in self.bank:
-            wb[i:i + b.order] = b.step(wb[i:i + b.order], y, u[b.known_idx])
-            i += b.order
-        wf[:] = self.full.step(wf, y, np.zeros(0))
-        V("k")[0] += 1
-        return st, self.outputs(st, res, xh)
+                fhat = st[L.fhat]
+            u_ref = state[L.u_prev]
+            instrument = state[L.u_prev2] if have >= 2 else u_ref  # u_{k-2}: uncorrelated with fhat_{k-1}'s noise
+        else:
+            fhat, u_ref = self._filtered_fault(st, y, u, ydot)
+            st[L.fhat] = fhat
+            instrument = u_ref
+        if fhat is not None and st[L.t_det] == st[L.t_det]:  # t_det not nan: detected
+            self._estimate_gamma(st, fhat, u_ref, instrument)
+            st[L.gamma_hat] = st[L.gamma] * st[L.alarm]  # reported for isolated actuators only
+        st[L.k] += 1.0
+        return st
 
-    def outputs(self, st: np.ndarray, res: np.ndarray, xh: np.ndarray) -> DiagnosisOutputs:
-        """Outputs of a state after a step (``res`` and ``xh`` are those of t_k)."""
-        alarm = self.view(st, "alarm").copy()
-        idx = np.flatnonzero(alarm)
-        isolated = 0 if idx.size == 0 else (int(idx[0]) + 1 if idx.size == 1 else -1)
-        gamma = np.where(alarm > 0, self.view(st, "gamma"), 0.0)
-        return DiagnosisOutputs(res, self.view(st, "norm_f").copy(), alarm, isolated,
-                                float(self.view(st, "t_det")[0]), xh,
-                                self.view(st, "fhat").copy(), gamma)
+    def _latch_alarms(self, st: np.ndarray, t: float) -> None:
+        """Norm, low-pass, threshold, hold time; latch new alarms and restart the gamma window."""
+        L = self.layout
+        r = st[L.residuals]
+        raw = np.sqrt(self._block_sum @ (r * r))
+        nf = st[L.norm_f]
+        nf *= self._alpha_r
+        nf += (1.0 - self._alpha_r) * raw
+        above = st[L.above]
+        above += 1.0
+        above *= nf > self.threshold
+        newly = (above > self._hold_steps) & (st[L.alarm] == 0)
+        if np.count_nonzero(newly):
+            st[L.alarm][newly] = 1.0
+            idx = np.flatnonzero(st[L.alarm])
+            st[L.isolated] = idx[0] + 1 if idx.size == 1 else -1
+            if st[L.t_det] != st[L.t_det]:  # first alarm
+                st[L.t_det] = t
+                st[L.span("S_fu", "S_w")] = 0.0  # gamma estimation window restarts at detection
+
+    def _filtered_fault(self, st, y, u, ydot):
+        """Continuous eq. (22): measured ``ydot`` ('ydot') or its derivative-free filtered form."""
+        L, c = self.layout, self.config
+        y, u = np.asarray(y, float), np.asarray(u, float)
+        wc = st[L.w_c]
+        if c.method == "ydot":
+            if ydot is None:
+                raise ModelError("the 'ydot' estimator needs the measured derivative ydot")
+            fhat = self._U2 @ np.asarray(ydot, float) + self._G1 @ wc + self._G2 @ y - u
+            u_ref = u
+        else:
+            a = self._alpha_f
+            yf, wfl, uf = st[L.y_f], st[L.w_f], st[L.u_f]
+            if st[L.have_prev] == 0:
+                yf[:], wfl[:], uf[:] = y, wc, u
+                st[L.have_prev] = 1.0
+            fhat = self._U2 @ (y - yf) / c.tau + self._G1 @ wfl + self._G2 @ yf - uf
+            u_ref = uf.copy()
+            yf[:] = a * yf + (1 - a) * y
+            wfl[:] = a * wfl + (1 - a) * wc
+            uf[:] = a * uf + (1 - a) * u
+        wc[:] = self._wc_Phi @ wc + self._wc_G @ y
+        return fhat, u_ref
+
+    def _estimate_gamma(self, st, fhat, u_ref, instrument) -> None:
+        """Eq. (24) corrected: ``gamma = -S(f z) / S(u z)`` over an exponential window."""
+        L, c, ag = self.layout, self.config, self._alpha_g
+        S = st[L.span("S_fu", "S_w")].reshape(3, -1)  # rows S_fu, S_uu, S_w (a view)
+        S *= ag
+        S[:2] += np.array((fhat, u_ref)) * instrument
+        S[2] += 1.0
+        ok = S[1] > S[2] * c.u_min ** 2  # mean of u z over the window
+        if np.count_nonzero(ok):
+            st[L.gamma][ok] = np.minimum(np.maximum(-S[0, ok] / S[1, ok], 0.0), c.gamma_max)
+
+    def outputs(self, st: np.ndarray) -> DiagnosisOutputs:
+        """Outputs of a state after a step (residuals, alarms and ``xhat`` are those of t_k)."""
+        L, s = self.layout, self.system
+        return DiagnosisOutputs(st[L.residuals].reshape(s.p, s.m).copy(), st[L.norm_f].copy(), st[L.alarm].copy(),
+                                int(st[L.isolated]), float(st[L.t_det]), st[L.xhat].copy(), st[L.fhat].copy(),
+                                st[L.gamma_hat].copy())
+
+    def detection_time(self, st: np.ndarray) -> float:
+        """Time of the first alarm (nan before)."""
+        return float(st[self.layout.t_det])

@@ -10,6 +10,8 @@ reference model is therefore ``M = A - B K_n``, ``N = B``, ``e = [0.5, 1]``
 Reconfigured gains (eq. 25): ``K_r = (B (I - Gamma))^+ (A - M)``, ``G_r =
 (B (I - Gamma))^+ N``.  The modified-PIM stability check reports whether
 ``A - B (I - Gamma) K_r`` is Hurwitz and refuses unstable reconfigurations.
+:func:`reconfigure` is the direct form; :class:`PimDesign` computes the same
+gains as a diagonal rescaling of the nominal ones (the on-line path).
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import paper
+from .layout import Layout
 from .lti import LTISystem, ModelError, as_matrix
 
 __all__ = ["PAPER_KN", "PAPER_E", "ReferenceModel", "PimDesign", "Reconfiguration", "reconfigure",
@@ -91,26 +94,61 @@ def reconfigure(system: LTISystem, ref: ReferenceModel, gamma: np.ndarray) -> Re
 
 @dataclass(frozen=True)
 class PimDesign:
-    """Nominal controller ``u = G_n e - K_n xhat`` (eq. 3) plus its reference model."""
+    """Nominal controller ``u = G_n e - K_n xhat`` (eq. 3) plus its reference model.
+
+    Eq. (25) as a rescaling: for ``B`` of full column rank and ``Gamma =
+    diag(gamma)`` with ``gamma_i < 1``, ``(B (I - Gamma))^+ = (I - Gamma)^-1 B^+``,
+    so ``K_r = (I - Gamma)^-1 K_n`` and ``G_r = (I - Gamma)^-1 G_n`` (checked
+    against the direct :func:`reconfigure` in the tests).  The closed loop
+    ``A - B (I - Gamma) K_r = A - B B^+ (A - M)`` is then the same for every
+    ``Gamma``: its eigenvalues and the stability verdict are computed here once.
+    """
 
     system: LTISystem
     ref: ReferenceModel
     e: np.ndarray
     Kn: np.ndarray = field(init=False)
     Gn: np.ndarray = field(init=False)
+    eigenvalues: np.ndarray = field(init=False)  # of A - B B^+ (A - M), for every admissible Gamma
+    stable: bool = field(init=False)
 
     def __post_init__(self) -> None:
         e = np.asarray(self.e, float).reshape(-1)
         if e.size != self.ref.N.shape[1] or not np.all(np.isfinite(e)):
             raise ModelError(f"reference input e must have {self.ref.N.shape[1]} finite values, got {e}")
+        e.setflags(write=False)
         object.__setattr__(self, "e", e)
         Kn, Gn = nominal_gains(self.system, self.ref)
-        object.__setattr__(self, "Kn", Kn)
-        object.__setattr__(self, "Gn", Gn)
+        eig = np.linalg.eigvals(self.system.A - self.system.B @ Kn)
+        for name, value in (("Kn", Kn), ("Gn", Gn), ("eigenvalues", eig)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "stable", bool(np.all(eig.real < 0)))
 
     def control(self, K: np.ndarray, G: np.ndarray, xhat: np.ndarray) -> np.ndarray:
         """Eq. (3)/(26): ``u = G e - K xhat``."""
         return G @ self.e - K @ xhat
+
+    def refusal(self, gamma: np.ndarray) -> str | None:
+        """Why eq. (25) must not be applied for ``gamma`` (None: it may)."""
+        if not (gamma.min() >= 0 and gamma.max() < 1):
+            return f"gamma = {np.asarray(gamma).tolist()} outside [0, 1)"
+        if not self.stable:
+            return f"A - B(I - Gamma)K_r unstable: max Re(eig) = {self.eigenvalues.real.max():.4g}"
+        return None
+
+    def reconfigure(self, gamma: np.ndarray) -> Reconfiguration:
+        """Eq. (25) with the modified-PIM stability check, by rescaling the nominal gains."""
+        gamma = np.asarray(gamma, float).reshape(-1)
+        s = self.system
+        if gamma.size != s.p or not np.all(np.isfinite(gamma)):
+            raise ModelError(f"gamma must be {s.p} finite values, got {gamma}")
+        if not (np.all(gamma >= 0) and np.all(gamma < 1)):
+            return Reconfiguration(np.full(self.Kn.shape, np.nan), np.full(self.Gn.shape, np.nan),
+                                   np.full(s.n, np.nan), False, self.refusal(gamma))
+        scale = 1.0 / (1.0 - gamma)[:, None]
+        return Reconfiguration(scale * self.Kn, scale * self.Gn, self.eigenvalues.copy(), self.stable,
+                               self.refusal(gamma) or "ok")
 
 
 ACTIVATION_TESTS = ("settled", "oracle", "immediate", "never")
@@ -148,7 +186,7 @@ class ActivationConfig:
 
 @dataclass
 class Activation:
-    """Evaluates :class:`ActivationConfig` sample by sample (state in a flat vector)."""
+    """Evaluates :class:`ActivationConfig` sample by sample (state in a flat vector, :attr:`layout`)."""
 
     config: ActivationConfig
     p: int
@@ -158,54 +196,64 @@ class Activation:
         if not (self.h > 0 and np.isfinite(self.h)):
             raise ModelError(f"sampling period h = {self.h} must be finite and > 0")
         self.nwin = max(1, int(round(self.config.window / self.h)))
-        # layout: [active, t_act, count, ring(nwin * p)]
-        self.state_size = 3 + self.nwin * self.p
+        # active: latched 0/1; t_act: activation time (nan before); count: samples since
+        # isolation; ring: the last nwin gamma_hat vectors
+        self.layout = Layout([("active", None), ("t_act", None), ("count", None), ("ring", self.nwin * self.p)])
+        self.state_size = self.layout.size
 
     def initial_state(self) -> np.ndarray:
         st = np.zeros(self.state_size)
-        st[1] = np.nan
+        st[self.layout.t_act] = np.nan
         return st
 
-    def step(self, st: np.ndarray, t: float, isolated: np.ndarray, gamma_hat: np.ndarray,
+    def step(self, st: np.ndarray, t: float, gamma_hat: np.ndarray, isolated: np.ndarray,
              gamma_true: np.ndarray | None = None) -> np.ndarray:
-        """Update with the inputs at ``t``; once active it stays active (latched)."""
-        c = self.config
+        """Update with the inputs at ``t``; once active it stays active (latched).  Pure."""
         st = st.copy()
-        if st[0] or c.test == "never":
-            return st
-        iso = np.asarray(isolated, float) > 0.5
-        g = np.asarray(gamma_hat, float)
-        ring = st[3:].reshape(self.nwin, self.p)
-        k = int(st[2])
-        ring[k % self.nwin] = g
-        st[2] = k + 1
-        fire = False
-        if iso.any():
-            if c.test == "immediate":
-                fire = True
-            elif c.test == "settled":
-                if st[2] >= self.nwin:
-                    spread = ring[:, iso].max(axis=0) - ring[:, iso].min(axis=0)
-                    fire = bool(np.all(spread <= c.delta_settle) and np.all(g[iso] >= c.gamma_min))
-            elif c.test == "oracle":
-                if gamma_true is None:
-                    raise ModelError("the oracle activation test needs the true gamma")
-                fire = bool(np.all(np.abs(np.asarray(gamma_true, float) - g) <= c.delta_th))
-        else:
-            st[2] = 0  # the window only counts samples since isolation
-        if fire:
-            st[0], st[1] = 1.0, t
+        self.update(st, t, gamma_hat, isolated, gamma_true)
         return st
+
+    def update(self, st: np.ndarray, t: float, gamma_hat: np.ndarray, isolated: np.ndarray,
+               gamma_true: np.ndarray | None = None) -> None:
+        """:meth:`step` in place on ``st`` (for a caller that owns a fresh copy)."""
+        c, L = self.config, self.layout
+        if st[L.active] or c.test == "never":
+            return
+        iso = np.asarray(isolated, float) > 0.5
+        if not iso.any():
+            st[L.count] = 0  # the window only counts samples since isolation
+            return
+        g = np.asarray(gamma_hat, float)
+        ring = st[L.ring].reshape(self.nwin, self.p)
+        k = int(st[L.count])
+        ring[k % self.nwin] = g
+        st[L.count] = k + 1
+        fire = False
+        if c.test == "immediate":
+            fire = True
+        elif c.test == "settled":
+            if st[L.count] >= self.nwin:
+                spread = ring[:, iso].max(axis=0) - ring[:, iso].min(axis=0)
+                fire = bool(np.all(spread <= c.delta_settle) and np.all(g[iso] >= c.gamma_min))
+        elif c.test == "oracle":
+            if gamma_true is None:
+                raise ModelError("the oracle activation test needs the true gamma")
+            fire = bool(np.all(np.abs(np.asarray(gamma_true, float) - g) <= c.delta_th))
+        if fire:
+            st[L.active], st[L.t_act] = 1.0, t
 
 
 @dataclass
 class Accommodator:
     """The accommodating controller: eq. (3) before activation, eq. (25)-(26) after.
 
-    After activation the gains are recomputed at every sample from the latest
-    ``gamma_hat`` (eq. 25 "on line"); a refused reconfiguration (unstable, or
-    gamma outside [0, 1)) keeps the previous gains and counts a refusal.
-    State vector: ``[activation state, K (p*n), G (p*q), refusals]``.
+    After activation the gains follow the latest ``gamma_hat`` at every sample
+    (eq. 25 "on line").  By :class:`PimDesign`'s rescaling ``K_r = S K_n``,
+    ``G_r = S G_n`` with ``S = (I - Gamma)^-1``, so the state keeps the diagonal
+    ``S`` (1 before activation) and ``u = S (G_n e - K_n xhat)``.  A refused
+    reconfiguration (unstable, or gamma outside [0, 1)) keeps the previous
+    gains and counts a refusal.  State: one flat vector named by :attr:`layout`
+    (the activation test's state, the gain scale ``S`` and the refusal count).
     """
 
     design: PimDesign
@@ -213,52 +261,49 @@ class Accommodator:
     h: float
 
     def __post_init__(self) -> None:
-        s = self.design.system
-        self._act = Activation(self.activation, s.p, self.h)
-        self._nk = s.p * s.n
-        self._ng = self.design.Gn.size
-        self.state_size = self._act.state_size + self._nk + self._ng + 1
+        d = self.design
+        self._act = Activation(self.activation, d.system.p, self.h)
+        self.layout = Layout([("activation", self._act.state_size), ("scale", d.system.p), ("refusals", None)])
+        self.state_size = self.layout.size
+        self._active = self.layout.activation.start + self._act.layout.active
+        self._t_act = self.layout.activation.start + self._act.layout.t_act
+        self._Gne = d.Gn @ d.e  # nominal feedforward G_n e
 
     def initial_state(self) -> np.ndarray:
-        a = self._act.state_size
+        L = self.layout
         st = np.zeros(self.state_size)
-        st[:a] = self._act.initial_state()
-        st[a:a + self._nk] = self.design.Kn.ravel()
-        st[a + self._nk:a + self._nk + self._ng] = self.design.Gn.ravel()
+        st[L.activation] = self._act.initial_state()
+        st[L.scale] = 1.0
         return st
 
     def gains(self, st: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        a = self._act.state_size
-        K = st[a:a + self._nk].reshape(self.design.Kn.shape)
-        G = st[a + self._nk:a + self._nk + self._ng].reshape(self.design.Gn.shape)
-        return K, G
+        """``(K, G)`` in force: the nominal gains scaled by ``(I - Gamma)^-1`` (eq. 25)."""
+        S = st[self.layout.scale][:, None]
+        return S * self.design.Kn, S * self.design.Gn
 
     def control(self, st: np.ndarray, xhat: np.ndarray) -> np.ndarray:
         """``u = G e - K xhat`` with the gains in force (direct feedthrough of xhat)."""
-        K, G = self.gains(st)
-        return self.design.control(K, G, np.asarray(xhat, float))
+        return st[self.layout.scale] * (self._Gne - self.design.Kn @ xhat)
 
     def active(self, st: np.ndarray) -> bool:
-        return bool(st[0])
+        return bool(st[self._active])
 
     def activation_time(self, st: np.ndarray) -> float:
-        return float(st[1])
+        return float(st[self._t_act])
 
     def refusals(self, st: np.ndarray) -> int:
-        return int(st[-1])
+        return int(st[self.layout.refusals])
 
     def step(self, st: np.ndarray, t: float, gamma_hat: np.ndarray, isolated: np.ndarray,
              gamma_true: np.ndarray | None = None) -> np.ndarray:
-        """Update activation and, once active, the gains from ``gamma_hat`` at ``t``."""
-        a = self._act.state_size
+        """Update activation and, once active, the gains from ``gamma_hat`` at ``t`` (pure)."""
+        L = self.layout
         new = st.copy()
-        new[:a] = self._act.step(st[:a], t, isolated, gamma_hat, gamma_true)
-        if new[0]:
-            g = np.where(np.asarray(isolated, float) > 0.5, np.asarray(gamma_hat, float), 0.0)
-            rec = reconfigure(self.design.system, self.design.ref, g)
-            if rec.status == "ok":
-                new[a:a + self._nk] = rec.K.ravel()
-                new[a + self._nk:a + self._nk + self._ng] = rec.G.ravel()
+        self._act.update(new[L.activation], t, gamma_hat, isolated, gamma_true)
+        if new[self._active]:
+            g = gamma_hat * (isolated > 0.5)
+            if self.design.refusal(g) is None:
+                new[L.scale] = 1.0 / (1.0 - g)
             else:
-                new[-1] += 1
+                new[L.refusals] += 1
         return new

@@ -10,6 +10,7 @@ input ``2 u``; we implement ``f = -Gamma u``.
 """
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -148,18 +149,32 @@ class DiscretePlant:
     at every breakpoint (fault onset, ramp end, disturbance onset); on each piece
     the dynamics are linear with an input affine in time, integrated exactly by
     :func:`~.lti.zoh_affine`.  The matrix exponentials depend only on the
-    disturbance regime and the piece length, and are cached: they are computed
-    once per regime and step size, so stepping is a few matrix products.
+    disturbance regime and the piece length: they are computed once per regime
+    and length (:meth:`piece_maps`), so a step is a few matrix products.
     """
 
     config: PlantConfig
-    _cache: dict = field(default_factory=dict, init=False, repr=False)
+    _maps: dict = field(default_factory=dict, init=False, repr=False)
+    _segments: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         bps = {b for f in self.config.faults for b in f.breakpoints}
         if self.config.disturbance is not None:
             bps.add(self.config.disturbance.onset)
-        self._breakpoints = np.array(sorted(bps))
+        self._breakpoints = tuple(sorted(float(b) for b in bps))
+        p = self.config.system.p
+        # the fault profiles as arrays over actuators (healthy ones: magnitude 0, never ramping)
+        self._mag, self._onset, self._ramp = np.zeros(p), np.full(p, np.inf), np.zeros(p)
+        for f in self.config.faults:
+            self._mag[f.actuator], self._onset[f.actuator], self._ramp[f.actuator] = f.magnitude, f.onset, f.ramp
+        self._ramping = self._ramp > 0
+        self._slope_ramp = np.divide(self._mag, self._ramp, out=np.zeros(p), where=self._ramping)
+        dist = self.config.disturbance
+        self._bias = np.zeros(self.config.system.l) if dist is None else dist.bias
+        std = self.config.noise_std
+        self._noiseless = None if np.any(std) else np.zeros_like(std)
+        if self._noiseless is not None:
+            self._noiseless.setflags(write=False)
 
     # ------------------------------------------------------------------ model
     def gamma(self, t: float) -> np.ndarray:
@@ -169,50 +184,75 @@ class DiscretePlant:
             g[f.actuator] = f.gamma(t)
         return g
 
-    def _gamma_slope(self, t: float) -> np.ndarray:
-        g = np.zeros(self.config.system.p)
-        for f in self.config.faults:
-            g[f.actuator] = f.slope(t)
-        return g
+    def piece_maps(self, disturbed: bool, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(Phi, G0u, G0b, G1u)`` of a piece of length ``dt`` in one disturbance regime.
 
-    def _matrices(self, disturbed: bool, dt: float):
-        key = (disturbed, round(dt, 15))
-        mats = self._cache.get(key)
-        if mats is None:
-            s = self.config.system
+        ``x(t + dt) = Phi x + G0u (1 - gamma) u + G0b bias - G1u (gamma' u)`` for
+        ``gamma`` affine over the piece (:func:`~.lti.zoh_affine` on ``[B, D]``).
+        """
+        key = (disturbed, dt)
+        maps = self._maps.get(key)
+        if maps is None:
+            s, p = self.config.system, self.config.system.p
             A = s.A + (s.D @ self.config.disturbance.gain if disturbed else 0.0)
-            Baug = np.hstack([s.B, s.D])  # inputs: effective u, constant bias
-            mats = zoh_affine(A, Baug, dt)
-            self._cache[key] = mats
-        return mats
+            Phi, G0, G1 = zoh_affine(A, np.hstack([s.B, s.D]), dt)  # inputs: effective u, constant bias
+            # contiguous copies: a product with a strided view is several times slower
+            maps = tuple(np.ascontiguousarray(M) for M in (Phi, G0[:, :p], G0[:, p:], G1[:, :p]))
+            self._maps[key] = maps
+        return maps
 
     # --------------------------------------------------------------- stepping
     def step(self, x: np.ndarray, u: np.ndarray, t: float, h: float) -> np.ndarray:
-        """State at ``t + h`` from state ``x`` at ``t`` with ``u`` held over the step."""
-        s, dist = self.config.system, self.config.disturbance
-        u = np.asarray(u, float)
+        """State at ``t + h`` from state ``x`` at ``t`` with ``u`` held over the step.
+
+        Between two breakpoints, outside a ramp, a step is one affine map
+        ``x+ = Phi x + Bu u + c`` (:meth:`segment_map`); a step that contains a
+        breakpoint or a ramp is integrated piece by piece.
+        """
+        eps = 1e-9 * h
+        seg = bisect.bisect_right(self._breakpoints, t + eps)  # breakpoints up to t count as passed
+        if seg == len(self._breakpoints) or self._breakpoints[seg] >= t + h - eps:
+            Phi, Bu, c = self.segment_map(seg, t, h)
+            if Phi is not None:
+                return Phi @ x + Bu @ u + c
+        return self._step_pieces(x, u, t, h)
+
+    def segment_map(self, seg: int, t: float, h: float):
+        """``(Phi, Bu, c)`` of a step of length ``h`` inside segment ``seg`` (None: a ramp is active)."""
+        key = (seg, h)
+        maps = self._segments.get(key)
+        if maps is None:
+            mid = t + 0.5 * h
+            if np.any((mid >= self._onset) & self._ramping & (mid < self._onset + self._ramp)):
+                maps = (None, None, None)
+            else:
+                dist = self.config.disturbance
+                disturbed = dist is not None and mid >= dist.onset
+                Phi, G0u, G0b, _ = self.piece_maps(disturbed, h)
+                g = self._mag * (mid >= self._onset)
+                c = G0b @ self._bias if disturbed else np.zeros(self.config.system.n)
+                maps = (Phi, G0u * (1.0 - g), c)
+                for m in maps:
+                    m.setflags(write=False)
+            self._segments[key] = maps
+        return maps
+
+    def _step_pieces(self, x: np.ndarray, u: np.ndarray, t: float, h: float) -> np.ndarray:
+        dist = self.config.disturbance
         eps = 1e-9 * h
         cuts = [t] + [b for b in self._breakpoints if t + eps < b < t + h - eps] + [t + h]
         for a, b in zip(cuts[:-1], cuts[1:]):
             mid = 0.5 * (a + b)
             disturbed = dist is not None and mid >= dist.onset
-            Phi, G0, G1 = self._matrices(disturbed, b - a)
-            g0 = self._gamma_at_piece(a, b)
-            slope = self._gamma_slope(mid)
-            inp0 = np.concatenate([(1.0 - g0) * u, dist.bias if disturbed else np.zeros(s.l)])
-            inp1 = np.concatenate([-slope * u, np.zeros(s.l)])
-            x = Phi @ x + G0 @ inp0 + G1 @ inp1
+            Phi, G0u, G0b, G1u = self.piece_maps(disturbed, round(b - a, 15))
+            started = mid >= self._onset
+            ramping = started & self._ramping & (mid < self._onset + self._ramp)
+            # gamma at the start of the piece, right limit (an onset inside the piece counts)
+            g0 = np.where(ramping, self._slope_ramp * np.maximum(a - self._onset, 0.0), self._mag * started)
+            x = Phi @ x + G0u @ ((1.0 - g0) * u) - G1u @ (self._slope_ramp * ramping * u)
+            if disturbed:
+                x = x + G0b @ self._bias
         return x
-
-    def _gamma_at_piece(self, a: float, b: float) -> np.ndarray:
-        """gamma at the start of a piece, taken as the right limit (onset inside counts)."""
-        g = np.zeros(self.config.system.p)
-        mid = 0.5 * (a + b)
-        for f in self.config.faults:
-            if mid < f.onset:
-                continue
-            g[f.actuator] = f.gamma(a) if f.ramp > 0 else f.magnitude
-        return g
 
     def output(self, x: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         """``y = C x (+ noise)``."""
@@ -224,10 +264,10 @@ class DiscretePlant:
         return np.random.default_rng(self.config.seed)
 
     def draw_noise(self, rng: np.random.Generator) -> np.ndarray:
-        """One noise sample (m,); draws nothing when every std is zero."""
+        """One noise sample (m,); draws nothing when every std is zero (then a shared read-only zero)."""
+        if self._noiseless is not None:
+            return self._noiseless
         std = self.config.noise_std
-        if not np.any(std):
-            return np.zeros_like(std)
         return std * rng.standard_normal(std.size)
 
     def derivative(self, x: np.ndarray, u: np.ndarray, t: float) -> np.ndarray:

@@ -29,7 +29,8 @@ from __future__ import annotations
 
 import copy
 import functools
-import pickle
+import json
+import struct
 from typing import Any, Callable, ClassVar, Iterable, Sequence
 
 import numpy as np
@@ -42,9 +43,10 @@ __all__ = [
     "FtcSlave",
     "REGISTRY_ATTR",
     "boolean",
-    "declare_dependencies",
     "integer",
     "real",
+    "real_element",
+    "FmuStateError",
     "real_matrix",
     "real_vector",
     "registry_of",
@@ -72,8 +74,8 @@ def registry_of(slave: Fmi2Slave) -> dict[str, Any]:
     -------
     dict
         ``{"units": {name: unit}, "depends_on": {output: [inputs] | None},
-        "backing": [array attributes], "array_backed": [variable names]}``
-        -- plain JSON-able data.
+        "backing": [array attributes], "array_backed": [(variable name, attribute,
+        flat index)]}`` -- plain JSON-able data.
     """
     reg = slave.__dict__.get(REGISTRY_ATTR)
     if reg is None:
@@ -307,7 +309,7 @@ def real_vector(
         if getter is None:
             get = (lambda k=k: getattr(slave, attr)[k])
             setter = None if is_output else (lambda v, k=k: getattr(slave, attr).__setitem__(k, v))
-            registry_of(slave)["array_backed"].append(f"{name}[{k + 1}]")
+            registry_of(slave)["array_backed"].append((f"{name}[{k + 1}]", attr, k))
         else:
             get, setter = (lambda k=k: getter(k)), None
         unit_k = unit if unit is None or isinstance(unit, str) else unit[k]
@@ -316,6 +318,32 @@ def real_vector(
                         description=_element_description(description, k, str(k + 1)),
                         getter=get, setter=setter, depends_on=deps))
     return out
+
+
+def real_element(
+    slave: Fmi2Slave,
+    name: str,
+    attr: str,
+    index: int,
+    *,
+    causality: str | Fmi2Causality,
+    variability: str | Fmi2Variability | None = None,
+    unit: str | None = None,
+    description: str | None = None,
+    depends_on: Iterable[str] | None = None,
+) -> Real:
+    """Declare the scalar Real ``name`` backed by element ``index`` of the 1-D array ``slave.<attr>``.
+
+    For scalar outputs that live in the slave's I/O buffer (see
+    :meth:`FtcSlave.bind_buffer`), e.g. ``isolated`` as ``status[0]``.
+    """
+    _backing_array(slave, attr, 1, name)
+    is_output = _enum(_CAUSALITY, causality, "causality", name) == Fmi2Causality.output
+    registry_of(slave)["array_backed"].append((name, attr, index))
+    return real(slave, name, causality=causality, variability=variability, unit=unit, description=description,
+                getter=lambda: getattr(slave, attr)[index],
+                setter=None if is_output else (lambda v: getattr(slave, attr).__setitem__(index, v)),
+                depends_on=depends_on)
 
 
 def real_matrix(
@@ -345,7 +373,7 @@ def real_matrix(
             getter = (lambda i=i, j=j: getattr(slave, attr)[i, j])
             setter = None if is_output else (
                 lambda v, i=i, j=j: getattr(slave, attr).__setitem__((i, j), v))
-            registry_of(slave)["array_backed"].append(f"{name}[{label}]")
+            registry_of(slave)["array_backed"].append((f"{name}[{label}]", attr, i * cols + j))
             out.append(real(slave, f"{name}[{label}]", causality=causality,
                             variability=variability, initial=initial, unit=unit,
                             description=None if description is None else f"{description} [{label}]",
@@ -353,44 +381,52 @@ def real_matrix(
     return out
 
 
-def declare_dependencies(slave: Fmi2Slave, outputs: Iterable[str], inputs: Iterable[str]) -> None:
-    """Set the direct-feedthrough inputs of already declared outputs.
-
-    Parameters
-    ----------
-    outputs : iterable of str
-        Output names (declared before).
-    inputs : iterable of str
-        Input names they depend on; empty for no direct feedthrough.
-    """
-    reg = registry_of(slave)
-    deps = list(inputs)
-    for o in outputs:
-        if o not in reg["depends_on"]:
-            raise KeyError(f"declare_dependencies: {o!r} is not a declared output")
-        reg["depends_on"][o] = list(deps)
-
-
 # --------------------------------------------------------------------------- #
 # base class: state handling and configuration errors
 # --------------------------------------------------------------------------- #
-class FtcSlave(Fmi2Slave):
-    """Fmi2Slave with complete FMU-state handling and clean config errors.
+class FmuStateError(ValueError):
+    """A serialized FMU state is not one this FMU wrote (garbage, truncated, another FMU, other version)."""
 
-    Subclasses list hidden (unregistered) attributes in ``state_attributes``;
-    those plus every array backing a :func:`real_vector`/:func:`real_matrix`
-    are deep-copied by ``_get_fmu_state`` and restored by ``_set_fmu_state``.
-    Serialization uses pickle, so numpy arrays round-trip bit-identically.
-    Build with state support (``fmus.build.build_fmu`` does by default).
+
+#: Serialized FMU state: MAGIC, then a little-endian header ``<HHI`` (format version, length of
+#: the class tag, length of the JSON part), the tag (the slave class name, UTF-8), the JSON part
+#: (names, shapes, plain values) and the float64 arrays it lists, back to back.  Data only:
+#: nothing in a blob is ever executed or unpickled.
+STATE_MAGIC = b"FTCFMU-STATE\0"
+STATE_VERSION = 1
+_HEADER = struct.Struct("<HHI")
+
+
+class FtcSlave(Fmi2Slave):
+    """Fmi2Slave with an I/O buffer, complete FMU-state handling and clean config errors.
+
+    *I/O buffer.*  After its declarations a slave calls :meth:`bind_buffer`: every
+    array backing a :func:`real_vector`, :func:`real_matrix` or
+    :func:`real_element` becomes a view of one float64 vector, so that
+    ``fmi2GetReal``/``fmi2SetReal`` of any batch of those variables is one
+    fancy-indexing operation (:meth:`get_real`, :meth:`set_real`) instead of
+    one Python getter per variable.  Slaves must therefore update those arrays
+    in place (``self.y[:] = ...``), never rebind them.  Outputs computed from
+    the inputs (direct feedthrough) are refreshed by :meth:`refresh_outputs`
+    before a read that follows a write or a step.
+
+    *State.*  Subclasses list hidden (unregistered) attributes in
+    ``state_attributes``; those, the I/O buffer and every other variable make
+    up ``_get_fmu_state``.  Serialization is data only (:data:`STATE_MAGIC`
+    format): a blob of another FMU class, another format version, or a
+    truncated or garbage blob raises :class:`FmuStateError`.
     """
 
-    #: Names of hidden attributes that make up the state (numpy arrays, scalars...).
+    #: Names of hidden attributes that make up the state (numpy arrays, numbers, JSON-able dicts).
     state_attributes: ClassVar[tuple[str, ...]] = ()
 
     #: Methods whose exceptions are logged (status error) before pythonfmu sees them.
     _logged_methods: ClassVar[tuple[str, ...]] = (
         "setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
-        "do_step", "terminate")
+        "do_step", "terminate", "_set_fmu_state")
+
+    _buf: np.ndarray | None = None
+    _stale = True
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         # pythonfmu 0.7.0 turns a Python exception into fmi2Fatal with the text
@@ -401,41 +437,162 @@ class FtcSlave(Fmi2Slave):
             if fn is not None and not getattr(fn, "_ftcfmu_wrapped", False):
                 setattr(cls, name, _log_exceptions(fn))
 
+    # -- I/O buffer ----------------------------------------------------------
+    def bind_buffer(self) -> None:
+        """Move every array-backed variable's array into one flat buffer (call after declaring)."""
+        reg = registry_of(self)
+        arrays = {a: getattr(self, a) for a in reg["backing"]}
+        offsets, size = {}, 0
+        for a, arr in arrays.items():
+            offsets[a] = size
+            size += arr.size
+        buf = np.zeros(size)
+        for a, arr in arrays.items():
+            view = buf[offsets[a]:offsets[a] + arr.size].reshape(arr.shape)
+            view[...] = arr
+            setattr(self, a, view)
+        self._buf = buf
+        by_name = {v.name: vr for vr, v in self.vars.items()}
+        self._buf_index = {by_name[name]: offsets[a] + k for name, a, k in reg["array_backed"]}
+        self._writable = {vr for vr in self._buf_index if self.vars[vr].causality != Fmi2Causality.output}
+        self._plans: dict[tuple[int, ...], tuple[np.ndarray | None, bool]] = {}
+        self._stale = True
+
+    def _plan(self, vrs: Sequence[int]) -> tuple[np.ndarray | None, bool]:
+        """Buffer indices of ``vrs`` (None if one is not in the buffer) and whether all are writable."""
+        key = tuple(vrs)
+        plan = self._plans.get(key)
+        if plan is None:
+            idx = [self._buf_index.get(vr) for vr in key]
+            plan = (None, False) if None in idx else (np.array(idx, dtype=np.intp),
+                                                     all(vr in self._writable for vr in key))
+            self._plans[key] = plan
+        return plan
+
+    def refresh_outputs(self) -> None:
+        """Recompute the outputs that depend on the current inputs (override; default none)."""
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        if self._buf is None:
+            return super().get_real(vrs)
+        if self._stale:
+            self.refresh_outputs()
+            self._stale = False
+        idx, _ = self._plan(vrs)
+        return super().get_real(vrs) if idx is None else self._buf[idx].tolist()
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        self._stale = True
+        idx, writable = (None, False) if self._buf is None else self._plan(vrs)
+        if idx is None or not writable:
+            return super().set_real(vrs, values)
+        self._buf[idx] = values
+
+    # -- shared checks -------------------------------------------------------
+    def check_finite_parameters(self) -> None:
+        """Raise :meth:`config_error` naming the first Real parameter that is not finite."""
+        for v in self.vars.values():
+            if v.causality == Fmi2Causality.parameter and isinstance(v, Real):
+                val = float(v.getter())
+                self.require(bool(np.isfinite(val)), f"parameter {v.name} = {val} is not finite")
+
+    def step_size_ok(self, step_size: float, period: float, what: str) -> bool:
+        """Log an error and return False unless ``step_size`` equals ``period`` (to 1e-12 relative)."""
+        if abs(step_size - period) <= 1e-12 * abs(period):
+            return True
+        self.log(f"{self.instance_name}: communication step size {step_size!r} differs from the "
+                 f"{what} h = {period!r}", status=Fmi2Status.error)
+        return False
+
+    # -- FMU state -----------------------------------------------------------
     def _state_attribute_names(self) -> list[str]:
-        names = list(self.state_attributes)
-        for a in registry_of(self)["backing"]:
-            if a not in names:
-                names.append(a)
+        backing = set(registry_of(self)["backing"]) if self._buf is not None else set()
+        names = [a for a in self.state_attributes if a not in backing]
+        if self._buf is None:
+            names += [a for a in registry_of(self)["backing"] if a not in names]
         return names
 
     def _get_fmu_state(self) -> dict[str, Any]:
-        """Snapshot of registered scalar variables and state attributes."""
+        """Snapshot of the I/O buffer, the other registered variables and the state attributes."""
         missing = [a for a in self.state_attributes if not hasattr(self, a)]
         if missing:
             raise AttributeError(f"{type(self).__name__}.state_attributes names missing "
                                  f"attribute(s) {missing}")
+        in_buf = getattr(self, "_buf_index", {})
         return {
-            "vars": {v.name: v.getter() for v in self.vars.values()},
+            "buffer": None if self._buf is None else self._buf.copy(),
+            "vars": {v.name: v.getter() for vr, v in self.vars.items() if vr not in in_buf},
             "attrs": {a: copy.deepcopy(getattr(self, a)) for a in self._state_attribute_names()},
         }
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         """Restore a snapshot made by :meth:`_get_fmu_state` (it stays reusable)."""
-        attrs = state["attrs"]
-        for a, value in attrs.items():
+        buf = state.get("buffer")
+        if (buf is None) != (self._buf is None) or (buf is not None and buf.shape != self._buf.shape):
+            raise FmuStateError(f"FMU state does not fit {type(self).__name__}: I/O buffer of "
+                                f"{None if buf is None else buf.size} values, expected "
+                                f"{None if self._buf is None else self._buf.size}")
+        if buf is not None:
+            self._buf[:] = buf  # in place: the variables' arrays are views of it
+        for a, value in state["attrs"].items():
+            if a not in self._state_attribute_names():
+                raise FmuStateError(f"FMU state names {a!r}, not a state attribute of {type(self).__name__}")
             setattr(self, a, copy.deepcopy(value))
-        array_backed = set(registry_of(self)["array_backed"])
-        for v in self.vars.values():
-            if v.setter is not None and v.name not in array_backed and v.name in state["vars"]:
+        in_buf = getattr(self, "_buf_index", {})
+        for vr, v in self.vars.items():
+            if v.setter is not None and vr not in in_buf and v.name in state["vars"]:
                 v.setter(state["vars"][v.name])
+        self._stale = True
 
-    @staticmethod
-    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
-        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+    @classmethod
+    def _fmu_state_to_bytes(cls, state: dict[str, Any]) -> bytes:
+        arrays, plain = [], {}
+        for group in ("vars", "attrs"):
+            for name, value in state[group].items():
+                if isinstance(value, np.ndarray):
+                    arrays.append((f"{group}.{name}", value))
+                else:
+                    plain[f"{group}.{name}"] = _plain(value)
+        if state["buffer"] is not None:
+            arrays.append(("buffer", state["buffer"]))
+        head = json.dumps({"plain": plain, "arrays": [[n, list(a.shape)] for n, a in arrays]}).encode()
+        tag = cls.__name__.encode()
+        data = b"".join(np.ascontiguousarray(a, dtype="<f8").tobytes() for _, a in arrays)
+        return STATE_MAGIC + _HEADER.pack(STATE_VERSION, len(tag), len(head)) + tag + head + data
 
-    @staticmethod
-    def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
-        return pickle.loads(state)
+    @classmethod
+    def _fmu_state_from_bytes(cls, blob: bytes) -> dict[str, Any]:
+        where = f"{cls.__name__}: fmi2DeSerializeFMUstate"
+        blob = bytes(blob)
+        if not blob.startswith(STATE_MAGIC) or len(blob) < len(STATE_MAGIC) + _HEADER.size:
+            raise FmuStateError(f"{where}: not an ftcfmu state blob ({len(blob)} bytes, bad magic)")
+        version, n_tag, n_head = _HEADER.unpack_from(blob, len(STATE_MAGIC))
+        if version != STATE_VERSION:
+            raise FmuStateError(f"{where}: state format version {version}, this FMU reads {STATE_VERSION}")
+        i = len(STATE_MAGIC) + _HEADER.size
+        if len(blob) < i + n_tag + n_head:
+            raise FmuStateError(f"{where}: truncated blob ({len(blob)} bytes)")
+        tag = blob[i:i + n_tag].decode("utf-8", "replace")
+        if tag != cls.__name__:
+            raise FmuStateError(f"{where}: the blob is a state of {tag!r}, not of {cls.__name__!r}")
+        try:
+            head = json.loads(blob[i + n_tag:i + n_tag + n_head])
+            shapes = [(str(n), tuple(int(d) for d in shape)) for n, shape in head["arrays"]]
+            plain = dict(head["plain"])
+        except (ValueError, KeyError, TypeError) as exc:
+            raise FmuStateError(f"{where}: malformed header ({exc})") from None
+        pos = i + n_tag + n_head
+        sizes = [int(np.prod(shape, dtype=np.int64)) for _, shape in shapes]
+        if any(n < 0 for n in sizes) or len(blob) != pos + 8 * sum(sizes):
+            raise FmuStateError(f"{where}: {len(blob) - pos} data bytes, the header lists {8 * sum(sizes)}")
+        state: dict[str, Any] = {"buffer": None, "vars": {}, "attrs": {}}
+        for (name, shape), size in zip(shapes, sizes):
+            arr = np.frombuffer(blob, dtype="<f8", count=size, offset=pos).reshape(shape).astype(float)
+            pos += 8 * size
+            _put(state, name, arr, where)
+        for name, value in plain.items():
+            _put(state, name, value, where)
+        return state
 
     # -- configuration errors ------------------------------------------------
     def config_error(self, condition: str) -> FmuConfigError:
@@ -477,3 +634,26 @@ def _log_exceptions(fn: Callable[..., Any]) -> Callable[..., Any]:
 
     wrapper._ftcfmu_wrapped = True
     return wrapper
+
+
+def _plain(value: Any) -> Any:
+    """A state value as JSON data (numbers, strings, None, lists and dicts of them)."""
+    if isinstance(value, (bool, int, float, str)) or value is None:
+        return value
+    if isinstance(value, (np.integer, np.floating, np.bool_)):
+        return value.item()
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    raise TypeError(f"FMU state value of type {type(value).__name__} cannot be serialized as data")
+
+
+def _put(state: dict[str, Any], name: str, value: Any, where: str) -> None:
+    group, _, key = name.partition(".")
+    if name == "buffer":
+        state["buffer"] = value
+    elif group in ("vars", "attrs") and key:
+        state[group][key] = value
+    else:
+        raise FmuStateError(f"{where}: unknown entry {name!r} in the blob")

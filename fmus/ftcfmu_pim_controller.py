@@ -10,22 +10,20 @@ there.  ``gamma_true`` is read only by the oracle activation test.
 from __future__ import annotations
 
 import numpy as np
-from pythonfmu.enums import Fmi2Status
 
-from ftcfmu.components.lti import LTISystem, ModelError, vtol_system
-from ftcfmu.components.pim import (ACTIVATION_TESTS, PAPER_E, PAPER_KN, Accommodator, ActivationConfig, PimDesign,
-                            ReferenceModel, paper_reference_model)
-# Every FMU vendors the same core under the same name: import all of it now, so that an FMU
-# loaded later in this interpreter never needs a module from an extraction dir the importer
-# may have deleted since (fmpy.simulate_fmu removes it).
-from ftcfmu.fmus.fmi_support import FtcSlave, integer, real, real_matrix, real_vector
+from ftcfmu.components import paper
+from ftcfmu.components.lti import LTISystem, ModelError
+from ftcfmu.components.pim import (ACTIVATION_CODES, ACTIVATION_TESTS, Accommodator, ActivationConfig, PimDesign,
+                                   ReferenceModel, paper_reference_model)
+from ftcfmu.fmus.fmi_support import FtcSlave, integer, real, real_element, real_matrix, real_vector
 
-_VTOL = vtol_system()
+_VTOL = paper.vtol_system()
 N, P = _VTOL.n, _VTOL.p
 Q = P  # reference inputs e (N = B by default)
-
-STATE_UNITS = ("m/s", "m/s", "rad/s", "rad")
-STATE_DESC = ("horizontal velocity", "vertical velocity", "pitch rate", "pitch angle")
+_TEST_DOC = {"settled": "settled gamma_hat (online)",
+             "oracle": "oracle |gamma_true - gamma_hat| <= delta_th (simulation only)",
+             "immediate": "immediately at isolation", "never": "never"}
+_DEFAULT = ActivationConfig()  # the core's defaults are the start values
 
 
 class PimController(FtcSlave):
@@ -41,21 +39,23 @@ class PimController(FtcSlave):
         s = _VTOL
         self.A = np.array(s.A, dtype=float)
         self.B = np.array(s.B, dtype=float)
-        self.e = np.array(PAPER_E, dtype=float)
-        self.Kn = np.array(PAPER_KN, dtype=float)
+        self.e = np.array(paper.E)
+        self.Kn = np.array(paper.KN)
         self.gain_source = 0
         self.M = self.A - self.B @ self.Kn
         self.N = self.B.copy()
-        self.activation_test = 0
-        self.delta_th = 1e-3
-        self.delta_settle = 1e-3
-        self.window = 0.05
-        self.gamma_min = 0.01
-        self.h = 1e-3
+        self.activation_test = ACTIVATION_CODES[_DEFAULT.test]
+        self.delta_th = _DEFAULT.delta_th
+        self.delta_settle = _DEFAULT.delta_settle
+        self.window = _DEFAULT.window
+        self.gamma_min = _DEFAULT.gamma_min
+        self.h = paper.H
         self.x_hat = np.zeros(N)
         self.gamma_hat = np.zeros(P)
         self.alarm = np.zeros(P)
         self.gamma_true = np.zeros(P)
+        self.u = np.zeros(P)
+        self.status = np.array([0.0, -1.0, 0.0])  # mode, activation_time, refusals
         self.cstate = None
         self.ctrl = None
 
@@ -71,9 +71,8 @@ class PimController(FtcSlave):
         real_matrix(self, "M", "M", description="reference-model state matrix (used when gain_source = 1)")
         real_matrix(self, "N", "N", description="reference-model input matrix (used when gain_source = 1)")
         integer(self, "activation_test", causality="parameter",
-                description="when to switch to the accommodating control: 0 = settled gamma_hat (online), "
-                            "1 = oracle |gamma_true - gamma_hat| <= delta_th (simulation only), "
-                            "2 = immediately at isolation, 3 = never")
+                description="when to switch to the accommodating control: " + ", ".join(
+                    f"{ACTIVATION_CODES[t]} = {_TEST_DOC[t]}" for t in ACTIVATION_TESTS))
         real(self, "delta_th", causality="parameter", unit="1",
              description="oracle test tolerance on |gamma_true - gamma_hat|")
         real(self, "delta_settle", causality="parameter", unit="1",
@@ -84,8 +83,8 @@ class PimController(FtcSlave):
         real(self, "h", causality="parameter", unit="s",
              description="sampling period (the activation window counts samples of h); every "
                          "communication step must equal it")
-        real_vector(self, "x_hat", "x_hat", causality="input", unit=STATE_UNITS,
-                     description=[f"estimated {d}" for d in STATE_DESC])
+        real_vector(self, "x_hat", "x_hat", causality="input", unit=paper.STATE_UNITS,
+                     description=[f"estimated {d}" for d in paper.STATE_NAMES])
         real_vector(self, "gamma_hat", "gamma_hat", causality="input", unit="1",
                     description=[f"loss-of-effectiveness estimate of actuator {i + 1}" for i in range(P)])
         real_vector(self, "alarm", "alarm", causality="input",
@@ -94,64 +93,57 @@ class PimController(FtcSlave):
                     description=[f"true loss of effectiveness of actuator {i + 1} (oracle test only)"
                                  for i in range(P)])
         xdeps = tuple(f"x_hat[{k + 1}]" for k in range(N))
-        real_vector(self, "u", None, causality="output", depends_on=xdeps,
-                     description=[f"control of actuator {i + 1}, u = G e - K x_hat" for i in range(P)],
-                     getter=lambda k: float(self._control()[k]), size=P)
-        real(self, "mode", causality="output", variability="discrete", depends_on=(),
-             getter=lambda: 0.0 if self.cstate is None else float(self.ctrl.active(self.cstate)),
-             description="0 = nominal control, 1 = accommodating (reconfigured) control")
-        real(self, "activation_time", causality="output", variability="discrete", unit="s", depends_on=(),
-             getter=self._activation_time, description="time the accommodation was activated (-1 before)")
-        real(self, "refusals", causality="output", variability="discrete", depends_on=(),
-             getter=lambda: 0.0 if self.cstate is None else float(self.ctrl.refusals(self.cstate)),
-             description="number of refused reconfigurations (unstable A - B(I - Gamma)K_r or gamma outside [0, 1))")
+        real_vector(self, "u", "u", causality="output", depends_on=xdeps,
+                     description=[f"control of actuator {i + 1}, u = G e - K x_hat" for i in range(P)])
+        real_element(self, "mode", "status", 0, causality="output", variability="discrete", depends_on=(),
+                     description="0 = nominal control, 1 = accommodating (reconfigured) control")
+        real_element(self, "activation_time", "status", 1, causality="output", variability="discrete", unit="s",
+                     depends_on=(), description="time the accommodation was activated (-1 before)")
+        real_element(self, "refusals", "status", 2, causality="output", variability="discrete", depends_on=(),
+                     description="number of refused reconfigurations (unstable A - B(I - Gamma)K_r or gamma "
+                                 "outside [0, 1))")
+        self.bind_buffer()
 
-    def _control(self) -> np.ndarray:
-        if self.cstate is None:
-            return np.zeros(P)
-        return self.ctrl.control(self.cstate, self.x_hat)
-
-    def _activation_time(self) -> float:
-        if self.cstate is None:
-            return -1.0
-        t = self.ctrl.activation_time(self.cstate)
-        return -1.0 if np.isnan(t) else t
+    def refresh_outputs(self) -> None:
+        """u from the gains in force and the current x_hat input; mode, activation time, refusals."""
+        if self.cstate is not None:
+            c, st = self.ctrl, self.cstate
+            self.u[:] = c.control(st, self.x_hat)
+            t_act = c.activation_time(st)
+            self.status[:] = float(c.active(st)), (-1.0 if t_act != t_act else t_act), c.refusals(st)
 
     # ------------------------------------------------------------ configuration
     def exit_initialization_mode(self):
-        for v in self.vars.values():
-            if v.causality.name == "parameter" and isinstance(v.getter(), float):
-                val = v.getter()
-                self.require(bool(np.isfinite(val)), f"parameter {v.name} = {val} is not finite")
+        self.check_finite_parameters()
         self.require(self.gain_source in (0, 1), f"gain_source = {self.gain_source} must be 0 or 1")
-        self.require(0 <= self.activation_test < len(ACTIVATION_TESTS),
-                     f"activation_test = {self.activation_test} must be 0 (settled), 1 (oracle), "
-                     "2 (immediate) or 3 (never)")
-        self.require(self.h > 0, f"h = {self.h} must be > 0")
+        code = int(self.activation_test)
+        self.require(0 <= code < len(ACTIVATION_TESTS), f"activation_test = {code} must be "
+                     + ", ".join(f"{ACTIVATION_CODES[t]} ({t})" for t in ACTIVATION_TESTS[:-1])
+                     + f" or {ACTIVATION_CODES[ACTIVATION_TESTS[-1]]} ({ACTIVATION_TESTS[-1]})")
         try:
             # C, D are not used by the PIM (eq. 3-5, 25): identity output, no disturbance
             system = LTISystem(self.A.copy(), self.B.copy(), np.eye(N), None)
         except ModelError as exc:
             raise self.config_error(f"plant matrices A, B: {exc}") from None
-        try:
+        try:  # the core's configs own the rules on these parameters
             ref = (paper_reference_model(system, self.Kn.copy()) if self.gain_source == 0
                    else ReferenceModel(self.M.copy(), self.N.copy()))
             design = PimDesign(system, ref, self.e.copy())
-            act = ActivationConfig(test=ACTIVATION_TESTS[int(self.activation_test)], delta_th=float(self.delta_th),
+            act = ActivationConfig(test=ACTIVATION_TESTS[code], delta_th=float(self.delta_th),
                                    delta_settle=float(self.delta_settle), window=float(self.window),
                                    gamma_min=float(self.gamma_min))
             self.ctrl = Accommodator(design, act, float(self.h))
         except ModelError as exc:
             raise self.config_error(f"controller parameters: {exc}") from None
+        self._oracle = act.test == "oracle"
         self.cstate = self.ctrl.initial_state()
+        self._stale = True
 
     # ------------------------------------------------------------------ stepping
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if abs(step_size - self.h) > 1e-12 * abs(self.h):
-            self.log(f"{self.instance_name}: communication step size {step_size!r} differs from the "
-                     f"sampling period h = {self.h!r}", status=Fmi2Status.error)
+        if not self.step_size_ok(step_size, self.h, "sampling period"):
             return False
-        oracle = ACTIVATION_TESTS[int(self.activation_test)] == "oracle"
-        self.cstate = self.ctrl.step(self.cstate, current_time, self.gamma_hat.copy(), self.alarm.copy(),
-                                     self.gamma_true.copy() if oracle else None)
+        self.cstate = self.ctrl.step(self.cstate, current_time, self.gamma_hat, self.alarm,
+                                     self.gamma_true if self._oracle else None)
+        self._stale = True
         return True

@@ -17,27 +17,21 @@ of another size fails (fmi2Discard) with a message naming both.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
-from ftcfmu.components.diagnosis import Diagnoser, DiagnoserConfig
-from ftcfmu.components.lti import LTISystem, ModelError, vtol_system
-from ftcfmu.components.uio import UIOExistenceError
-from pythonfmu.enums import Fmi2Status
+from ftcfmu.components import paper
+from ftcfmu.components.diagnosis import ESTIMATOR_CODES, SAMPLED_ESTIMATORS, Diagnoser, DiagnoserConfig
+from ftcfmu.components.lti import LTISystem, ModelError
+from ftcfmu.components.uio import UIOExistenceError, default_poles
+from ftcfmu.fmus.fmi_support import FtcSlave, integer, real, real_element, real_matrix, real_vector
 
-# Every FMU vendors the same core under the same name: import all of it now, so that an FMU
-# loaded later in this interpreter never needs a module from an extraction dir the importer
-# may have deleted since (fmpy.simulate_fmu removes it).
-from ftcfmu.fmus.fmi_support import FtcSlave, integer, real, real_matrix, real_vector
-
-_VTOL = vtol_system()
+_VTOL = paper.vtol_system()
 N, P, M, L = _VTOL.n, _VTOL.p, _VTOL.m, _VTOL.l
-
-STATE_UNITS = ("m/s", "m/s", "rad/s", "rad")
-STATE_DESC = ("horizontal velocity", "vertical velocity", "pitch rate", "pitch angle")
-OUTPUT_UNITS = ("m/s", "m/s", "rad/s", None)
-Y_DESC = ("measured horizontal velocity", "measured vertical velocity", "measured pitch rate",
-          "measured x[2] + x[3] + x[4] (mixes m/s, rad/s and rad, so no unit)")
-ESTIMATORS = ("discrete", "filtered")
+_DEFAULT = DiagnoserConfig(h=paper.H)  # the core's defaults are the start values
+#: the estimator codes an FMU accepts (no measured derivative among its inputs)
+_CODES = {ESTIMATOR_CODES[m]: m for m in SAMPLED_ESTIMATORS}
 
 
 class UioBank(FtcSlave):
@@ -47,36 +41,36 @@ class UioBank(FtcSlave):
     description = ("Fault diagnosis of the VTOL plant: bank of dedicated unknown input observers "
                    "(one per actuator), full UIO state estimate (eq. 21), fault estimate (eq. 22) "
                    "and loss-of-effectiveness estimate (eq. 24)")
-    state_attributes = ("dstate", "isolated", "detection_time")
+    state_attributes = ("dstate",)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         s = _VTOL
         self.A, self.B, self.C, self.D = (np.array(M_, dtype=float) for M_ in (s.A, s.B, s.C, s.D))
-        self.h = 1e-3
-        self.bank_poles = np.array([-20.0, -25.0])
-        self.full_poles = np.array([-20.0])
-        self.threshold = np.full(P, 1e-6)
-        self.hold_time = 0.0
-        self.residual_tau = 0.0
-        self.estimator = 0
-        self.tau = 0.02
-        self.tau_gamma = 0.1
-        self.u_min = 1e-3
-        self.gamma_max = 0.99
-        self.disturbance_order = 1
+        d = _DEFAULT
+        self.h = d.h
+        self.bank_poles = default_poles(N - L - P + 1)  # enough for disturbance_order 0 (order n - l - p + 1)
+        self.full_poles = default_poles(N - L - P)
+        self.threshold = np.broadcast_to(np.asarray(d.threshold, float), (P,)).copy()
+        self.hold_time = d.hold_time
+        self.residual_tau = d.residual_tau
+        self.estimator = ESTIMATOR_CODES[d.method]
+        self.tau = d.tau
+        self.tau_gamma = d.tau_gamma
+        self.u_min = d.u_min
+        self.gamma_max = d.gamma_max
+        self.disturbance_order = d.disturbance_order
         self.y = np.zeros(M)
         self.u = np.zeros(P)
+        self.x_hat = np.zeros(N)
+        self.r_flat = np.zeros(P * M)  # residual vectors of UIO1, UIO2, ... back to back
         self.r_norm = np.zeros(P)
         self.alarm = np.zeros(P)
-        self.isolated = 0.0
-        self.detection_time = -1.0
+        self.status = np.array([0.0, -1.0])  # isolated, detection_time
         self.f_hat = np.zeros(P)
         self.gamma_hat = np.zeros(P)
         self.dstate = None
         self.diag = None
-        self._cache_key = None
-        self._cache = None
 
         real_matrix(self, "A", "A", description="plant state matrix A the observers are designed for")
         real_matrix(self, "B", "B", description="plant actuator matrix B")
@@ -111,75 +105,67 @@ class UioBank(FtcSlave):
         integer(self, "disturbance_order", causality="parameter",
                 description="0: bank decouples a disturbance held over each step; 1: also its first-order "
                             "variation inside a step")
-        real_vector(self, "y", "y", causality="input", unit=OUTPUT_UNITS, description=Y_DESC)
+        real_vector(self, "y", "y", causality="input", unit=paper.OUTPUT_UNITS, description=list(paper.OUTPUT_NAMES))
         real_vector(self, "u", "u", causality="input",
                     description=[f"control of actuator {i + 1} applied over the coming step" for i in range(P)])
         ydeps = tuple(f"y[{k + 1}]" for k in range(M))
         for i in range(P):
-            real_vector(self, f"r{i + 1}", None, causality="output",
-                         unit=OUTPUT_UNITS, depends_on=ydeps,
-                         description=[f"residual y - C xhat_{i + 1} of bank observer UIO{i + 1}, "
-                                       f"component {k + 1}" for k in range(M)],
-                         getter=lambda k, i=i: float(self._instant()[1][i, k]), size=M)
-        real_vector(self, "x_hat", None, causality="output", unit=STATE_UNITS, depends_on=ydeps,
-                     description=[f"estimated {d} (eq. 21, full UIO)" for d in STATE_DESC],
-                     getter=lambda k: float(self._instant()[0][k]), size=N)
+            for k in range(M):
+                real_element(self, f"r{i + 1}[{k + 1}]", "r_flat", i * M + k, causality="output",
+                             unit=paper.OUTPUT_UNITS[k], depends_on=ydeps,
+                             description=f"residual y - C xhat_{i + 1} of bank observer UIO{i + 1}, component {k + 1}")
+        real_vector(self, "x_hat", "x_hat", causality="output", unit=paper.STATE_UNITS, depends_on=ydeps,
+                     description=[f"estimated {d} (eq. 21, full UIO)" for d in paper.STATE_NAMES])
         real_vector(self, "r_norm", "r_norm", causality="output", depends_on=(),
                     description=[f"evaluated (filtered) residual norm of UIO{i + 1} at the last step"
                                  for i in range(P)])
         real_vector(self, "alarm", "alarm", causality="output", variability="discrete", depends_on=(),
                     description=[f"latched alarm of UIO{i + 1}: 1 = fault on actuator {i + 1}, else 0"
                                  for i in range(P)])
-        real(self, "isolated", causality="output", variability="discrete", depends_on=(),
-             description="isolated actuator: 0 = none, i = actuator i, -1 = several")
-        real(self, "detection_time", causality="output", variability="discrete", unit="s", depends_on=(),
-             description="time of the first alarm (-1 before detection)")
+        real_element(self, "isolated", "status", 0, causality="output", variability="discrete", depends_on=(),
+                     description="isolated actuator: 0 = none, i = actuator i, -1 = several")
+        real_element(self, "detection_time", "status", 1, causality="output", variability="discrete", unit="s",
+                     depends_on=(), description="time of the first alarm (-1 before detection)")
         real_vector(self, "f_hat", "f_hat", causality="output", depends_on=(),
                     description=[f"additive fault estimate of actuator {i + 1} (eq. 22)" for i in range(P)])
         real_vector(self, "gamma_hat", "gamma_hat", causality="output", unit="1", depends_on=(),
                     description=[f"loss-of-effectiveness estimate of actuator {i + 1} (isolated actuators "
                                  "only, else 0)" for i in range(P)])
 
+        self.bind_buffer()
+
     # ------------------------------------------------------------ instantaneous
-    def _instant(self):
-        """(xhat, residuals) from the current observer state and the current ``y`` input."""
-        if self.diag is None:
-            return np.zeros(N), np.zeros((P, M))
-        key = (self.y.tobytes(), self.dstate.tobytes())
-        if key != self._cache_key:
-            self._cache = (self.diag.xhat(self.dstate, self.y), self.diag.residuals(self.dstate, self.y))
-            self._cache_key = key
-        return self._cache
+    def refresh_outputs(self) -> None:
+        """x_hat and the residuals from the current observer state and the current ``y`` input."""
+        if self.diag is not None:
+            inst = self.diag.instant(self.dstate, self.y)
+            self.x_hat[:] = inst[:N]
+            self.r_flat[:] = inst[N:]
 
     # ------------------------------------------------------------ configuration
     def exit_initialization_mode(self):
-        for v in self.vars.values():
-            if v.causality.name == "parameter" and isinstance(v.getter(), float):
-                val = v.getter()
-                self.require(bool(np.isfinite(val)), f"parameter {v.name} = {val} is not finite")
-        self.require(self.h > 0, f"h = {self.h} must be > 0")
-        self.require(self.estimator in (0, 1), f"estimator = {self.estimator} must be 0 (discrete) or 1 (filtered)")
-        self.require(self.disturbance_order in (0, 1), f"disturbance_order = {self.disturbance_order} must be 0 or 1")
-        for i in range(P):
-            self.require(self.threshold[i] >= 0, f"threshold[{i + 1}] = {self.threshold[i]} must be >= 0")
+        self.check_finite_parameters()
+        code = int(self.estimator)
+        self.require(code in _CODES, f"estimator = {code} must be "
+                     + " or ".join(f"{c} ({m})" for c, m in _CODES.items()))
         try:
             system = LTISystem(self.A.copy(), self.B.copy(), self.C.copy(), self.D.copy())
         except ModelError as exc:
             raise self.config_error(f"plant matrices A, B, C, D: {exc}") from None
-        order = system.n - (system.l * (1 + int(self.disturbance_order)) + system.p - 1)
-        self.require(0 <= order <= self.bank_poles.size,
-                     f"bank observers have order {order}: bank_poles[1..{self.bank_poles.size}] cannot serve it")
-        try:
-            cfg = DiagnoserConfig(h=float(self.h), bank_poles=tuple(float(p) for p in self.bank_poles[:order]),
-                                  full_poles=tuple(float(p) for p in self.full_poles),
+        try:  # the core's config owns the rules on these parameters
+            cfg = DiagnoserConfig(h=float(self.h), full_poles=tuple(float(p) for p in self.full_poles),
                                   threshold=tuple(float(v) for v in self.threshold),
                                   hold_time=float(self.hold_time), residual_tau=float(self.residual_tau),
-                                  method=ESTIMATORS[int(self.estimator)], tau=float(self.tau),
+                                  method=_CODES[code], tau=float(self.tau),
                                   tau_gamma=float(self.tau_gamma), u_min=float(self.u_min),
                                   gamma_max=float(self.gamma_max),
                                   disturbance_order=int(self.disturbance_order))
         except ModelError as exc:
             raise self.config_error(f"diagnoser parameters: {exc}") from None
+        order = system.n - (system.l * (1 + cfg.disturbance_order) + system.p - 1)
+        self.require(0 <= order <= self.bank_poles.size,
+                     f"bank observers have order {order}: bank_poles[1..{self.bank_poles.size}] cannot serve it")
+        cfg = replace(cfg, bank_poles=tuple(float(p) for p in self.bank_poles[:order]))
         try:
             self.diag = Diagnoser(system, cfg)
         except UIOExistenceError as exc:
@@ -187,18 +173,19 @@ class UioBank(FtcSlave):
         except ModelError as exc:
             raise self.config_error(f"observer design: {exc}") from None
         self.dstate = self.diag.initial_state()
+        self._stale = True
 
     # ------------------------------------------------------------------ stepping
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if abs(step_size - self.h) > 1e-12 * abs(self.h):
-            self.log(f"{self.instance_name}: communication step size {step_size!r} differs from the "
-                     f"observer design period h = {self.h!r}", status=Fmi2Status.error)
+        if not self.step_size_ok(step_size, self.h, "observer design period"):
             return False
-        self.dstate, out = self.diag.step(self.dstate, current_time, self.y.copy(), self.u.copy())
-        self.r_norm = out.norms
-        self.alarm = out.alarms
-        self.isolated = float(out.isolated)
-        self.detection_time = -1.0 if np.isnan(out.detection_time) else float(out.detection_time)
-        self.f_hat = out.fhat
-        self.gamma_hat = out.gamma_hat
+        st = self.dstate = self.diag.step(self.dstate, current_time, self.y, self.u)
+        lay = self.diag.layout
+        self.r_norm[:] = st[lay.norm_f]
+        self.alarm[:] = st[lay.alarm]
+        self.f_hat[:] = st[lay.fhat]
+        self.gamma_hat[:] = st[lay.gamma_hat]
+        t_det = st[lay.t_det]
+        self.status[:] = st[lay.isolated], (-1.0 if t_det != t_det else t_det)  # nan: not detected
+        self._stale = True
         return True

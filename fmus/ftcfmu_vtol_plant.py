@@ -16,23 +16,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ftcfmu.components.lti import LTISystem, ModelError, vtol_system
+from ftcfmu.components import paper
+from ftcfmu.components.lti import LTISystem, ModelError
 from ftcfmu.components.plant import ActuatorFault, DiscretePlant, Disturbance, PlantConfig
-# Every FMU vendors the same core under the same name: import all of it now, so that an FMU
-# loaded later in this interpreter never needs a module from an extraction dir the importer
-# may have deleted since (fmpy.simulate_fmu removes it).
 from ftcfmu.fmus.fmi_support import FtcSlave, boolean, integer, real, real_matrix, real_vector
 
-_VTOL = vtol_system()
+_VTOL = paper.vtol_system()
 N, P, M, L = _VTOL.n, _VTOL.p, _VTOL.m, _VTOL.l  # 4 states, 2 actuators, 4 outputs, 1 disturbance
-
-STATE_UNITS = ("m/s", "m/s", "rad/s", "rad")
-STATE_DESC = ("horizontal velocity", "vertical velocity", "pitch rate", "pitch angle")
-OUTPUT_UNITS = ("m/s", "m/s", "rad/s", None)
-OUTPUT_DESC = ("measured horizontal velocity x[1] (+ noise)", "measured vertical velocity x[2] (+ noise)",
-               "measured pitch rate x[3] (+ noise)",
-               "measured x[2] + x[3] + x[4] (+ noise); mixes m/s, rad/s and rad, so no unit")
-INPUT_DESC = ("collective pitch command (actuator 1)", "longitudinal cyclic command (actuator 2)")
+OUTPUT_DESC = tuple(f"{d} (+ noise)" for d in paper.OUTPUT_NAMES)
 
 
 class VtolPlant(FtcSlave):
@@ -41,20 +32,21 @@ class VtolPlant(FtcSlave):
     author = "ftcfmu"
     description = ("VTOL aircraft plant x' = A x + B (I - Gamma(t)) u + D d(x, t), y = C x + noise, "
                    "with actuator loss-of-effectiveness faults and a state-dependent disturbance")
-    state_attributes = ("x", "noise", "y", "gamma_out", "_rng_state")
+    state_attributes = ("noise", "_rng_state")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         s = _VTOL
         self.A, self.B, self.C, self.D = (np.array(M_, dtype=float) for M_ in (s.A, s.B, s.C, s.D))
         self.x0 = np.zeros(N)
-        self.fault_gamma = np.array([0.0, 0.7])
-        self.fault_onset = np.array([2.0, 2.0])
+        self.fault_gamma = np.zeros(P)
+        self.fault_gamma[paper.FAULT_ACTUATOR] = paper.FAULT_MAGNITUDE
+        self.fault_onset = np.full(P, paper.FAULT_ONSET)
         self.fault_ramp = np.zeros(P)
         self.dist_enabled = True
-        self.dist_onset = 1.0
-        self.dist_gain = np.array([[0.0, 0.5, 0.2, 0.0]])
-        self.dist_bias = np.zeros(L)
+        self.dist_onset = paper.DISTURBANCE_ONSET
+        self.dist_gain = np.array(paper.DISTURBANCE_GAIN)
+        self.dist_bias = np.array(paper.DISTURBANCE_BIAS)
         self.noise_std = np.zeros(M)
         self.noise_seed = 0
         self.u = np.zeros(P)
@@ -70,8 +62,8 @@ class VtolPlant(FtcSlave):
         real_matrix(self, "B", "B", description="actuator matrix B of eq. (8)")
         real_matrix(self, "C", "C", description="output matrix C of eq. (8)")
         real_matrix(self, "D", "D", description="disturbance distribution matrix D of eq. (8)")
-        real_vector(self, "x0", "x0", causality="parameter", unit=STATE_UNITS,
-                     description=[f"initial {d}" for d in STATE_DESC])
+        real_vector(self, "x0", "x0", causality="parameter", unit=paper.STATE_UNITS,
+                     description=[f"initial {d}" for d in paper.STATE_NAMES])
         real_vector(self, "fault_gamma", "fault_gamma", causality="parameter", unit="1",
                     description=[f"final loss of effectiveness of actuator {i + 1}, in [0, 1) "
                                  "(0 = healthy, 0.7 = 70 % loss)" for i in range(P)])
@@ -87,49 +79,39 @@ class VtolPlant(FtcSlave):
                     description="disturbance state gain, d = dist_gain x + dist_bias (eq. 29)")
         real_vector(self, "dist_bias", "dist_bias", causality="parameter",
                     description="constant part of the disturbance d")
-        real_vector(self, "noise_std", "noise_std", causality="parameter", unit=OUTPUT_UNITS,
+        real_vector(self, "noise_std", "noise_std", causality="parameter", unit=paper.OUTPUT_UNITS,
                      description=[f"standard deviation of the white measurement noise on y[{i + 1}] "
                                    "(0 = none)" for i in range(M)])
         integer(self, "noise_seed", causality="parameter",
                 description="seed of the measurement-noise generator (numpy default_rng), >= 0")
-        real_vector(self, "u", "u", causality="input", description=list(INPUT_DESC))
-        real_vector(self, "y", "y", causality="output", unit=OUTPUT_UNITS, description=OUTPUT_DESC,
+        real_vector(self, "u", "u", causality="input", description=list(paper.INPUT_NAMES))
+        real_vector(self, "y", "y", causality="output", unit=paper.OUTPUT_UNITS, description=OUTPUT_DESC,
                      depends_on=())
-        real_vector(self, "x", "x", causality="output", unit=STATE_UNITS,
-                     description=[f"true {d} (no noise)" for d in STATE_DESC], depends_on=())
+        real_vector(self, "x", "x", causality="output", unit=paper.STATE_UNITS,
+                     description=[f"true {d} (no noise)" for d in paper.STATE_NAMES], depends_on=())
         real_vector(self, "gamma", "gamma_out", causality="output", unit="1", depends_on=(),
                     description=[f"true loss of effectiveness of actuator {i + 1} at the current time"
                                  for i in range(P)])
 
-    # ------------------------------------------------------------ configuration
-    def _check_finite(self) -> None:
-        for v in self.vars.values():
-            if v.causality.name == "parameter" and isinstance(v.getter(), float):
-                val = v.getter()
-                self.require(bool(np.isfinite(val)), f"parameter {v.name} = {val} is not finite")
+        self.bind_buffer()
 
+    # ------------------------------------------------------------ configuration
     def exit_initialization_mode(self):
-        self._check_finite()
+        self.check_finite_parameters()
         try:
             system = LTISystem(self.A.copy(), self.B.copy(), self.C.copy(), self.D.copy())
         except ModelError as exc:
             raise self.config_error(f"plant matrices A, B, C, D: {exc}") from None
         faults = []
         for i in range(P):
-            g, o, r = float(self.fault_gamma[i]), float(self.fault_onset[i]), float(self.fault_ramp[i])
-            self.require(0.0 <= g < 1.0, f"fault_gamma[{i + 1}] = {g} must be in [0, 1)")
-            self.require(r >= 0.0, f"fault_ramp[{i + 1}] = {r} must be >= 0")
-            if g == 0.0:
-                continue  # a healthy actuator: no fault object (no step split at its onset)
-            try:
-                faults.append(ActuatorFault(actuator=i, magnitude=g, onset=o, ramp=r))
+            try:  # the core's fault model owns the rules (gamma in [0, 1), ramp >= 0, finite onset)
+                fault = ActuatorFault(actuator=i, magnitude=float(self.fault_gamma[i]),
+                                      onset=float(self.fault_onset[i]), ramp=float(self.fault_ramp[i]))
             except ModelError as exc:
                 raise self.config_error(f"fault_gamma[{i + 1}], fault_onset[{i + 1}], "
                                         f"fault_ramp[{i + 1}]: {exc}") from None
-        for i in range(M):
-            sd = float(self.noise_std[i])
-            self.require(sd >= 0.0, f"noise_std[{i + 1}] = {sd} must be finite and >= 0")
-        self.require(int(self.noise_seed) >= 0, f"noise_seed = {self.noise_seed} must be >= 0")
+            if fault.magnitude > 0.0:  # a healthy actuator: no fault object (no step split at its onset)
+                faults.append(fault)
         dist = None
         if self.dist_enabled:
             try:
@@ -141,10 +123,10 @@ class VtolPlant(FtcSlave):
             cfg = PlantConfig(system, faults=tuple(faults), disturbance=dist, noise_std=self.noise_std.copy(),
                               seed=int(self.noise_seed), x0=self.x0.copy())
         except ModelError as exc:
-            raise self.config_error(f"plant configuration: {exc}") from None
+            raise self.config_error(f"plant parameters: {exc}") from None
         self.plant = DiscretePlant(cfg)
         self._rng = self.plant.noise_rng()
-        self.x = cfg.x0.copy()
+        self.x[:] = cfg.x0
         self._sample(self._t0)
 
     def setup_experiment(self, start_time, stop_time, tolerance):
@@ -155,13 +137,13 @@ class VtolPlant(FtcSlave):
     def _sample(self, t: float) -> None:
         """Outputs at communication point ``t``: one new noise sample."""
         self.noise = self.plant.draw_noise(self._rng)
-        self.y = self.plant.output(self.x, self.noise)
-        self.gamma_out = self.plant.gamma(t)
+        self.y[:] = self.plant.output(self.x, self.noise)
+        self.gamma_out[:] = self.plant.gamma(t)
         self._rng_state = self._rng.bit_generator.state
 
     # ------------------------------------------------------------------ stepping
     def do_step(self, current_time: float, step_size: float) -> bool:
-        self.x = self.plant.step(self.x, self.u.copy(), current_time, step_size)
+        self.x[:] = self.plant.step(self.x, self.u.copy(), current_time, step_size)
         self._sample(current_time + step_size)
         return True
 

@@ -139,8 +139,9 @@ def _open_loop(u_of_t, fault, cfg, stop=3.0):
     for k in range(int(round(stop / H))):
         t = k * H
         u = u_of_t(t)
-        st, o = diag.step(st, t, plant.output(x), u)
-        out.append((t, o.gamma_hat.copy(), o.isolated))
+        st = diag.step(st, t, plant.output(x), u)
+        o = diag.outputs(st)
+        out.append((t, o.gamma_hat, o.isolated))
         x = plant.step(x, u, t, H)
     return out
 

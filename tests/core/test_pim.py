@@ -1,8 +1,9 @@
 """PIM accommodation (eq. 3-5, 25-28), activation test and accommodator."""
 import numpy as np
 import pytest
+from scipy.linalg import solve_continuous_lyapunov
 
-from ftcfmu.components.lti import ModelError, vtol_system
+from ftcfmu.components.lti import LTISystem, ModelError, vtol_system
 from ftcfmu.components.pim import (PAPER_E, PAPER_KN, Accommodator, Activation, ActivationConfig, PimDesign,
                             ReferenceModel, nominal_gains, paper_reference_model, reconfigure)
 
@@ -75,8 +76,33 @@ def test_unmatchable_reference_reports_achieved_eigenvalues():
     assert np.abs(Acl - M).max() > 0.1
     np.testing.assert_allclose(np.sort_complex(rec.eigenvalues), np.sort_complex(np.linalg.eigvals(Acl)),
                                atol=1e-9)
-    assert rec.stable == bool(np.all(rec.eigenvalues.real < 0))
-    assert (rec.status == "ok") == rec.stable
+    # Hurwitz by Lyapunov, independently of the eigenvalues: A'P + P A = -I has P > 0
+    P = solve_continuous_lyapunov(Acl.T, -np.eye(4))
+    assert rec.stable == bool(np.all(np.linalg.eigvalsh(0.5 * (P + P.T)) > 0))
+    assert rec.stable and rec.status == "ok"
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_rescaled_gains_equal_direct_pinv(seed):
+    """pinv(B (I - Gamma)) = (I - Gamma)^-1 pinv(B) for full column rank B: the on-line gains
+    (PimDesign.reconfigure, a diagonal rescaling) equal eq. (25) computed by pinv, and the
+    closed loop A - B (I - Gamma) K_r does not depend on Gamma."""
+    rng = np.random.default_rng(seed)
+    n, p = 5, 3
+    A, B = rng.standard_normal((n, n)), rng.standard_normal((n, p))
+    s = LTISystem(A, B, np.eye(n), None)
+    ref = ReferenceModel(rng.standard_normal((n, n)), rng.standard_normal((n, 2)))
+    design = PimDesign(s, ref, [1.0, -0.5])
+    for _ in range(5):
+        gamma = rng.uniform(0.0, 0.95, p)
+        direct = reconfigure(s, ref, gamma)
+        fast = design.reconfigure(gamma)
+        np.testing.assert_allclose(fast.K, direct.K, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(fast.G, direct.G, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(np.sort_complex(fast.eigenvalues), np.sort_complex(direct.eigenvalues),
+                                   rtol=1e-9, atol=1e-10)
+        assert fast.stable == direct.stable and fast.status == direct.status
+    assert design.reconfigure([0.2, 1.0, 0.0]).status == reconfigure(s, ref, [0.2, 1.0, 0.0]).status
 
 
 @pytest.mark.parametrize("gamma", [[0.0, 1.0], [-0.1, 0.2], [1.5, 0.0]])
@@ -103,8 +129,8 @@ def _feed(act, st, seq, gamma_true=None):
     """Feed (isolated, gamma_hat) pairs; return the index of the first active state."""
     first = None
     for k, (iso, g) in enumerate(seq):
-        st = act.step(st, k * H, iso, g, gamma_true)
-        if st[0] and first is None:
+        st = act.step(st, k * H, g, iso, gamma_true)
+        if st[act.layout.active] and first is None:
             first = k
     return st, first
 
@@ -116,11 +142,11 @@ def test_settled_fires_after_full_window_only():
     st = act.initial_state()
     # constant gamma but nothing isolated: never fires, however long
     st, first = _feed(act, st, [(NONE, g)] * 50)
-    assert first is None and not st[0]
+    assert first is None and not st[act.layout.active]
     # isolation from now on: fires on the 5th sample (window full), not before
     st, first = _feed(act, st, [(ISO2, g)] * 10)
     assert first == 4
-    assert st[1] == pytest.approx(4 * H)
+    assert st[act.layout.t_act] == pytest.approx(4 * H)
 
 
 def test_settled_needs_small_spread():
@@ -147,16 +173,16 @@ def test_settled_window_restarts_when_isolation_lost():
     st, first = _feed(act, act.initial_state(), seq)
     assert first is None
     st, first = _feed(act, st, [(ISO2, g)])
-    assert st[0]
+    assert st[act.layout.active]
 
 
 def test_oracle():
     act = Activation(ActivationConfig(test="oracle", delta_th=1e-3), 2, H)
     st = act.initial_state()
     # before isolation the true gamma is not needed
-    st = act.step(st, 0.0, NONE, np.zeros(2), None)
+    st = act.step(st, 0.0, np.zeros(2), NONE, None)
     with pytest.raises(ModelError, match="true gamma"):
-        act.step(st, H, ISO2, np.array([0.0, 0.5]), None)
+        act.step(st, H, np.array([0.0, 0.5]), ISO2, None)
     truth = np.array([0.0, 0.7])
     st, first = _feed(act, act.initial_state(),
                       [(ISO2, np.array([0.0, 0.7 - e])) for e in (0.1, 0.01, 0.0015, 0.0009, 0.0)], truth)
@@ -166,13 +192,13 @@ def test_oracle():
 def test_never_and_latch():
     never = Activation(ActivationConfig(test="never"), 2, H)
     st, first = _feed(never, never.initial_state(), [(ISO2, np.array([0.0, 0.7]))] * 100)
-    assert first is None and np.isnan(st[1])
+    assert first is None and np.isnan(st[never.layout.t_act])
     imm = Activation(ActivationConfig(test="immediate"), 2, H)
     st, first = _feed(imm, imm.initial_state(), [(NONE, NONE)] * 3 + [(ISO2, np.array([0.0, 0.1]))])
     assert first == 3
-    t_act = st[1]
+    t_act = st[imm.layout.t_act]
     st, _ = _feed(imm, st, [(NONE, NONE), (ISO2, np.array([0.0, 0.9]))] * 5)
-    assert st[0] and st[1] == t_act  # latched, activation time unchanged
+    assert st[imm.layout.active] and st[imm.layout.t_act] == t_act  # latched, activation time unchanged
 
 
 def test_activation_config_errors():

@@ -85,13 +85,22 @@ def test_exact_stepping_against_solve_ivp(h):
         np.testing.assert_allclose(x, x_ref, rtol=1e-9, atol=1e-11)
 
 
-def test_matrix_exponentials_cached_per_regime():
+def test_many_steps_equal_one_exact_step_per_regime():
+    """3000 steps of 1 ms through the paper's regimes (healthy, disturbed from 1 s, 70 % loss
+    from 2 s) equal three exact 1 s ZOH steps, one per regime (u constant, so ZOH is exact)."""
     s = vtol_system()
     plant = DiscretePlant(PlantConfig(s, faults=(paper_fault(),), disturbance=paper_disturbance()))
+    u = np.array([0.5, 1.0])
     x = np.zeros(4)
     for k in range(3000):
-        x = plant.step(x, np.array([0.5, 1.0]), k * 1e-3, 1e-3)
-    assert len(plant._cache) == 2  # undisturbed and disturbed regime, one step size
+        x = plant.step(x, u, k * 1e-3, 1e-3)
+    Ad = s.A + s.D @ paper_disturbance().gain
+    ref = np.zeros(4)
+    for A, gamma in ((s.A, [0.0, 0.0]), (Ad, [0.0, 0.0]), (Ad, [0.0, 0.7])):
+        Phi, Gam = zoh(A, s.B, 1.0)
+        ref = Phi @ ref + Gam @ ((1.0 - np.array(gamma)) * u)
+    assert np.abs(ref).max() > 0.1
+    np.testing.assert_allclose(x, ref, rtol=1e-10, atol=1e-12)
 
 
 def test_noise_reproducible():

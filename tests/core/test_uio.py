@@ -3,7 +3,7 @@ structure of the paper's full observer, corrected eq. 23, existence conditions."
 import numpy as np
 import pytest
 
-from ftcfmu.components.lti import LTISystem, vtol_system
+from ftcfmu.components.lti import LTISystem, vtol_system, zoh_affine
 from ftcfmu.components.uio import (UIOExistenceError, design_bank, design_full_uio, design_uio,
                             discretise_inputs)
 
@@ -49,8 +49,27 @@ def test_observer_poles(name, des, poles):
     if des.domain == "d":
         want = np.exp(want * des.h)
     np.testing.assert_allclose(eig, np.sort_complex(want.astype(complex)), rtol=1e-9, atol=1e-12)
-    # and F is built as A~1 - L C~1
-    np.testing.assert_allclose(des.F, des.A1t - des.L @ des.C1t, atol=1e-12)
+
+
+@pytest.mark.parametrize("name, des, poles", [d for d in DESIGNS if d[1].domain == "d"],
+                         ids=[d[0] for d in DESIGNS if d[1].domain == "d"])
+def test_observer_error_decoupled(name, des, poles):
+    """Discrete designs: for any state, known and unknown input, the error e = w - xbar1
+    (xbar1 = Tinv[:r] x) obeys e+ = F e: the unknown inputs never reach it (eq. 19)."""
+    s = vtol_system()
+    rng = np.random.default_rng(5)
+    A_d, B_d, GD = discretise_inputs(s, des.h)
+    _, G0, G1 = zoh_affine(s.A, s.D, des.h)
+    column = {"d1": GD[:, 0], "d1'": (G1 - 0.5 * des.h * G0)[:, 0], "u1": B_d[:, 0], "u2": B_d[:, 1]}
+    E = np.column_stack([column[lab] for lab in des.unknown_labels])  # from the model, not from T
+    r = des.order
+    for _ in range(5):
+        x, w = rng.standard_normal(s.n), rng.standard_normal(r)
+        uk, v = rng.standard_normal(len(des.known)), rng.standard_normal(E.shape[1])
+        x_next = A_d @ x + B_d[:, list(des.known)] @ uk + E @ v
+        w_next = des.step(w, s.C @ x, uk)
+        e, e_next = w - (des.Tinv @ x)[:r], w_next - (des.Tinv @ x_next)[:r]
+        np.testing.assert_allclose(e_next, des.F @ e, atol=1e-9 * max(1.0, np.abs(e).max()))
 
 
 @pytest.mark.parametrize("dom", ["c", "d"])

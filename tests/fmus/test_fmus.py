@@ -214,8 +214,8 @@ def bank_reference(loop):
     rows = [np.concatenate([d.xhat(ds, loop.y[0]), d.residuals(ds, loop.y[0]).ravel()])]
     outs = []
     for k in range(len(loop.t) - 1):
-        ds, out = d.step(ds, loop.t[k], loop.y[k], loop.u[k])
-        outs.append(out)
+        ds = d.step(ds, loop.t[k], loop.y[k], loop.u[k])
+        outs.append(d.outputs(ds))
         rows.append(np.concatenate([d.xhat(ds, loop.y[k]), d.residuals(ds, loop.y[k]).ravel()]))
     return np.array(rows), outs
 
@@ -386,7 +386,8 @@ def run_failing(unzipdir: str, start: dict, mode: str = "init") -> dict:
 
 
 @pytest.mark.parametrize("name,start,expected", [
-    ("VtolPlant", {"fault_gamma[2]": 1.0}, "fault_gamma[2] = 1.0 must be in [0, 1)"),
+    ("VtolPlant", {"fault_gamma[2]": 1.0}, "fault_gamma[2], fault_onset[2], fault_ramp[2]: fault magnitude "
+                                           "gamma[2] = 1.0 must be in [0, 1)"),
     ("VtolPlant", {"noise_std[3]": -0.5}, "noise_std[3] = -0.5 must be finite and >= 0"),
     ("VtolPlant", {"A[2,3]": "nan"}, "parameter A[2,3] = nan is not finite"),
     ("UioBank", {"estimator": 5}, "estimator = 5 must be 0 (discrete) or 1 (filtered)"),
@@ -489,3 +490,71 @@ def test_three_fmus_reproduce_closed_loop(unzipped, loop):
     np.testing.assert_array_equal(np.array(rec["alarms"]), loop.alarms[:-1])
     np.testing.assert_array_equal(np.array(rec["mode"]), loop.mode)
     assert abs(t_act - loop.activation_time) < 1e-12 and abs(t_det - loop.detection_time) < 1e-12
+
+
+# --------------------------------------------------------------------------- state blobs are data only
+_DESERIALIZE = r"""
+import json, os, pickle, sys
+from fmpy import read_model_description
+from fmpy.fmi2 import FMU2Slave
+path, mode, marker, other = sys.argv[1:5]
+
+class Evil:
+    def __reduce__(self):
+        return (open, (marker, "w"))  # would create the marker file when unpickled
+
+msgs = []
+def logger(env, name, status, category, message):
+    msgs.append([status, message.decode()])
+md = read_model_description(path)
+s = FMU2Slave(guid=md.guid, unzipDirectory=path, modelIdentifier=md.coSimulation.modelIdentifier,
+              instanceName="victim")
+s.instantiate(loggingOn=True)
+s.fmi2SetDebugLogging(s.component, 1, 0, None)
+s.setupExperiment(startTime=0.0)
+s.enterInitializationMode()
+s.exitInitializationMode()
+good = s.serializeFMUstate(s.getFMUstate())
+if mode == "pickle":
+    blob = pickle.dumps({"vars": {}, "attrs": {"x": Evil()}})
+elif mode == "truncated":
+    blob = good[:-5]
+elif mode == "garbage":
+    blob = os.urandom(len(good))
+else:  # another FMU's valid blob
+    blob = bytes.fromhex(other)
+err = None
+try:
+    s.deSerializeFMUstate(blob)
+except Exception as exc:
+    err = [str(exc), getattr(exc, "status", None)]
+print(json.dumps({"error": err, "messages": msgs}), flush=True)
+os._exit(0)  # after fmi2Fatal the instance is unusable: no teardown (see _FAIL)
+"""
+
+
+def _blob_of(unzipdir: str) -> bytes:
+    s, _ = slave(unzipdir, "donor")
+    try:
+        return bytes(s.serializeFMUstate(s.getFMUstate()))
+    finally:
+        s.terminate()
+        s.freeInstance()
+
+
+@pytest.mark.parametrize("mode", ["pickle", "truncated", "garbage", "foreign"])
+def test_deserialize_rejects_non_state_blob(unzipped, tmp_path, mode):
+    """fmi2DeSerializeFMUstate reads data only: a malicious pickle runs nothing, and every blob
+    that is not this FMU's own state fails with a message naming the reason."""
+    marker = tmp_path / "pwned"
+    other = _blob_of(unzipped["VtolPlant"]).hex() if mode == "foreign" else ""
+    proc = subprocess.run([sys.executable, "-c", _DESERIALIZE, unzipped["PimController"], mode, str(marker), other],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert not marker.exists()
+    assert out["error"] and "fmi2DeSerializeFMUstate" in out["error"][0], out
+    text = " ".join(m for _, m in out["messages"]) + proc.stdout
+    reason = {"pickle": "bad magic", "garbage": "bad magic", "truncated": "data bytes",
+              "foreign": "state of 'VtolPlant', not of 'PimController'"}[mode]
+    assert "FmuStateError" in text and reason in text, out
