@@ -164,9 +164,9 @@ class Diagnoser:
 
     def __post_init__(self) -> None:
         s, c = self.system, self.config
-        self.bank: tuple[UIODesign, ...] = design_bank(s, c.bank_poles, domain="d", h=c.h,
+        self.bank: tuple[UIODesign, ...] = design_bank(s, c.bank_poles, dt=c.h,
                                                             disturbance_order=c.disturbance_order)
-        self.full: UIODesign = design_full_uio(s, c.full_poles, domain="d", h=c.h)
+        self.full: UIODesign = design_full_uio(s, c.full_poles, dt=c.h)
         thr = np.broadcast_to(np.asarray(c.threshold, float), (s.p,)).copy()
         thr.setflags(write=False)
         self.threshold = thr
@@ -175,7 +175,7 @@ class Diagnoser:
         self._hold_steps = int(np.ceil(c.hold_time / c.h - 1e-9))
         if c.method in ("filtered", "ydot"):
             # continuous eq. (22) on the continuous design; observer run with y held
-            self.full_c = design_full_uio(s, c.full_poles, domain="c")
+            self.full_c = design_full_uio(s, c.full_poles, dt=0.0)
             fc = self.full_c
             self._wc_Phi, self._wc_G = zoh(fc.F, fc.G, c.h)
             r = fc.order
@@ -200,7 +200,7 @@ class Diagnoser:
                  # the rest: counters, residual evaluation and latched alarms, gamma least squares
                  ("have_prev", None), ("k", None),
                  ("norm_f", p), ("above", p), ("alarm", p), ("t_det", None), ("isolated", None),
-                 ("S_fu", p), ("S_uu", p), ("S_w", p), ("gamma", p), ("gamma_hat", p)]
+                 ("S_fu", p), ("S_uu", p), ("S_w", None), ("gamma", p), ("gamma_hat", p)]
         if self.config.method in ("filtered", "ydot"):
             parts += [("w_c", self.full_c.order), ("y_f", s.m), ("w_f", self.full_c.order), ("u_f", p)]
         self.layout = Layout(parts)
@@ -375,11 +375,11 @@ class Diagnoser:
     def _estimate_gamma(self, st, fhat, u_ref, instrument) -> None:
         """Eq. (24) corrected: ``gamma = -S(f z) / S(u z)`` over an exponential window."""
         L, c, ag = self.layout, self.config, self._alpha_g
-        S = st[L.span("S_fu", "S_w")].reshape(3, -1)  # rows S_fu, S_uu, S_w (a view)
+        S = st[L.span("S_fu", "S_uu")].reshape(2, -1)  # rows S(f z), S(u z) (a view)
         S *= ag
-        S[:2] += np.array((fhat, u_ref)) * instrument
-        S[2] += 1.0
-        ok = S[1] > S[2] * c.u_min ** 2  # mean of u z over the window
+        S += np.array((fhat, u_ref)) * instrument
+        st[L.S_w] = W = ag * st[L.S_w] + 1.0  # the window's total weight
+        ok = S[1] > W * c.u_min ** 2  # mean of u z over the window
         if np.count_nonzero(ok):
             st[L.gamma][ok] = np.minimum(np.maximum(-S[0, ok] / S[1, ok], 0.0), c.gamma_max)
 

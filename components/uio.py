@@ -15,8 +15,10 @@ input ``v`` (q columns), the paper's transformation is
 * ``xhat = T [w; U1 (y - C N w)]`` (eq. 21) and ``r = y - C xhat``.
 
 The same algebra applies to a discrete-time model ``x+ = A x + Bk uk + E v``
-(``domain='d'``): this is how the sampled observers are designed, on the exact
-ZOH model of the plant, so that decoupling holds at the sampling instants.
+(sampling period ``dt > 0``; ``dt = 0`` is continuous time, as python-control's
+``StateSpace.dt``): this is how the sampled observers are designed, on the exact
+ZOH model of the plant, so that decoupling holds at the sampling instants.  A
+design carries its ``dt``.
 
 Residual fact (checked in the tests): ``r = y - C xhat = Q (U3 y - C~1 w)``, so
 with the paper's ``E = [D B]`` the residual does not depend on the fault at
@@ -68,8 +70,7 @@ class UIODesign:
     ``w' = F w + G y + H uk`` (or ``w+ = ...`` in discrete time).
     """
 
-    domain: str  # 'c' or 'd'
-    h: float  # sampling period (0 for continuous)
+    dt: float  # sampling period; 0 = continuous time
     T: np.ndarray
     Tinv: np.ndarray
     U: np.ndarray
@@ -91,6 +92,11 @@ class UIODesign:
     known: tuple[int, ...]  # actuator columns treated as known inputs
     unknown_labels: tuple[str, ...]  # what each unknown-input column is ('d1', 'u2', ...)
     scale: np.ndarray  # norms of the given unknown-input columns (T holds them normalised)
+
+    @property
+    def domain(self) -> str:
+        """'c' (continuous, ``dt = 0``) or 'd' (discrete, period ``dt``)."""
+        return "c" if self.dt == 0 else "d"
 
     @property
     def order(self) -> int:
@@ -124,7 +130,7 @@ class UIODesign:
         return self.Q @ (self.U3 @ y - self.C1t @ w)
 
     def step(self, w: np.ndarray, y: np.ndarray, uk: np.ndarray) -> np.ndarray:
-        """Discrete observer update ``w+ = F w + G y + H uk`` (domain 'd' only)."""
+        """Discrete observer update ``w+ = F w + G y + H uk`` (``dt > 0`` only)."""
         return self.F @ w + self.G @ y + self.H @ uk
 
     def error_to_unknown_input(self) -> np.ndarray:
@@ -146,7 +152,7 @@ def _complement(M: np.ndarray, n: int) -> np.ndarray:
 
 
 def design_uio(A: np.ndarray, Bk: np.ndarray, C: np.ndarray, E: np.ndarray, poles, *,
-               domain: str = "c", h: float = 0.0, known: tuple[int, ...] = (),
+               dt: float = 0.0, known: tuple[int, ...] = (),
                unknown_labels: tuple[str, ...] = ()) -> UIODesign:
     """Design a UIO for ``x' = A x + Bk uk + E v``, ``y = C x`` (eq. 9-20).
 
@@ -155,10 +161,10 @@ def design_uio(A: np.ndarray, Bk: np.ndarray, C: np.ndarray, E: np.ndarray, pole
     A, Bk, C, E : model matrices; ``E`` holds the unknown-input directions.
     poles : desired eigenvalues of ``A~1 - L C~1`` (n - q of them), or None
         for :func:`default_poles`.  For
-        ``domain='d'`` give them in continuous time: they are mapped to
-        ``exp(pole * h)``.  Ignored when the pair has no output injection
+        a discrete model give them in continuous time: they are mapped to
+        ``exp(pole * dt)``.  Ignored when the pair has no output injection
         (m = q), where ``A~1`` itself must be stable.
-    domain : 'c' (continuous) or 'd' (discrete-time model with period ``h``).
+    dt : 0 for a continuous model, else the sampling period of the discrete model.
 
     Raises
     ------
@@ -167,6 +173,8 @@ def design_uio(A: np.ndarray, Bk: np.ndarray, C: np.ndarray, E: np.ndarray, pole
         naming the ranks), ``E`` not full column rank, more unknown inputs than
         outputs, or ``(A~1, C~1)`` not detectable (eigenvalues found).
     """
+    if not (dt >= 0 and np.isfinite(dt)):
+        raise ModelError(f"sampling period dt = {dt} must be 0 (continuous) or finite and > 0")
     A, Bk, C, E = (np.atleast_2d(np.asarray(M, float)) for M in (A, Bk, C, E))
     n, m = A.shape[0], C.shape[0]
     E = E.reshape(n, -1)
@@ -204,11 +212,11 @@ def design_uio(A: np.ndarray, Bk: np.ndarray, C: np.ndarray, E: np.ndarray, pole
     A1t = Abar[:r, :r] - Abar[:r, r:] @ U1 @ CN
     E1 = Abar[:r, r:] @ U1
     C1t = U3 @ CN
-    L = _observer_gain(A1t, C1t, poles, domain, h)
+    L = _observer_gain(A1t, C1t, poles, dt)
     F = A1t - L @ C1t
     G = L @ U3 + E1
     H = Bbar[:r]
-    return UIODesign(domain, h, T, Tinv, U, Uinv, N, Q, U1, U3, Abar, Bbar, A1t, E1, C1t, L, F, G, H, C,
+    return UIODesign(float(dt), T, Tinv, U, Uinv, N, Q, U1, U3, Abar, Bbar, A1t, E1, C1t, L, F, G, H, C,
                      tuple(known), labels, norms)
 
 
@@ -217,18 +225,18 @@ def default_poles(r: int) -> np.ndarray:
     return -20.0 - 5.0 * np.arange(r)
 
 
-def _stable(eigs: np.ndarray, domain: str) -> np.ndarray:
-    return (eigs.real < 0) if domain == "c" else (np.abs(eigs) < 1)
+def _stable(eigs: np.ndarray, dt: float) -> np.ndarray:
+    return (eigs.real < 0) if dt == 0 else (np.abs(eigs) < 1)
 
 
-def _observer_gain(A1t, C1t, poles, domain, h) -> np.ndarray:
+def _observer_gain(A1t, C1t, poles, dt) -> np.ndarray:
     r, k = A1t.shape[0], C1t.shape[0]
     if r == 0:
         return np.zeros((0, k))
     eigs = np.linalg.eigvals(A1t)
     # PBH test: a mode lambda is unobservable when [lambda I - A~1; C~1] loses rank.
     unobs = [lam for lam in eigs if _rank(np.vstack([lam * np.eye(r) - A1t, C1t.astype(complex)])) < r]
-    bad = [lam for lam in unobs if not _stable(np.array([lam]), domain)[0]]
+    bad = [lam for lam in unobs if not _stable(np.array([lam]), dt)[0]]
     if bad:
         raise UIOExistenceError("(A~1, C~1) detectable",
                                 f"unobservable unstable eigenvalues {np.round(bad, 6).tolist()} of A~1 "
@@ -239,7 +247,7 @@ def _observer_gain(A1t, C1t, poles, domain, h) -> np.ndarray:
     poles = default_poles(r) if poles is None else np.asarray(poles, complex).reshape(-1)
     if poles.size != r:
         raise ModelError(f"observer needs {r} poles (n - q), got {poles.size}: {poles.tolist()}")
-    target = np.exp(poles * h) if domain == "d" else poles
+    target = np.exp(poles * dt) if dt > 0 else poles
     if not unobs:
         try:
             res = place_poles(A1t.T, C1t.T, target)
@@ -248,7 +256,7 @@ def _observer_gain(A1t, C1t, poles, domain, h) -> np.ndarray:
             pass  # e.g. repeated poles beyond rank(C~1): fall back to Riccati
     # Detectable but not observable (or placement refused): a Riccati gain stabilises
     # every observable mode and leaves the stable unobservable ones where they are.
-    if domain == "c":
+    if dt == 0:
         P = solve_continuous_are(A1t.T, C1t.T, np.eye(r), np.eye(k))
         return P @ C1t.T
     P = solve_discrete_are(A1t.T, C1t.T, np.eye(r), np.eye(k))
@@ -266,27 +274,26 @@ def discretise_inputs(system: LTISystem, h: float) -> tuple[np.ndarray, np.ndarr
     return Phi, G[:, :system.p], G[:, system.p:]
 
 
-def _model(system: LTISystem, domain: str, h: float):
-    if domain == "c":
+def _model(system: LTISystem, dt: float):
+    """``(A, B, D)`` of the plant in continuous time (``dt = 0``) or its exact ZOH model."""
+    if dt == 0:
         return system.A, system.B, system.D
-    if domain != "d":
-        raise ModelError(f"domain must be 'c' or 'd', got {domain!r}")
-    return discretise_inputs(system, h)
+    return discretise_inputs(system, dt)
 
 
-def design_full_uio(system: LTISystem, poles, *, domain: str = "d", h: float = 1e-3) -> UIODesign:
+def design_full_uio(system: LTISystem, poles, *, dt: float = 0.0) -> UIODesign:
     """The paper's observer: ``T = [N D B]``, all of ``d`` and ``u + f`` unknown.
 
     Used for state and fault estimation (eq. 21-22); its residual is blind to
     faults (see module docstring).  ``Bbar1 = 0`` for this observer.
     """
-    A, B, D = _model(system, domain, h)
+    A, B, D = _model(system, dt)
     labels = tuple(f"d{j + 1}" for j in range(system.l)) + tuple(f"u{j + 1}" for j in range(system.p))
     return design_uio(A, np.zeros((system.n, 0)), system.C, np.hstack([D, B]), poles,
-                      domain=domain, h=h, known=(), unknown_labels=labels)
+                      dt=dt, known=(), unknown_labels=labels)
 
 
-def design_bank(system: LTISystem, poles, *, domain: str = "d", h: float = 1e-3,
+def design_bank(system: LTISystem, poles, *, dt: float = 0.0,
                 disturbance_order: int = 0) -> tuple[UIODesign, ...]:
     """Dedicated observer scheme (fig. 2): ``UIO_i`` knows actuator i only.
 
@@ -300,15 +307,17 @@ def design_bank(system: LTISystem, poles, *, domain: str = "d", h: float = 1e-3,
     disturbance at the cost of ``l`` more unknown inputs (needs ``m >= 2 l +
     p``).
     """
-    A, B, D = _model(system, domain, h)
+    if not (dt >= 0 and np.isfinite(dt)):
+        raise ModelError(f"sampling period dt = {dt} must be 0 (continuous) or finite and > 0")
+    A, B, D = _model(system, dt)
     if disturbance_order not in (0, 1):
         raise ModelError(f"disturbance_order must be 0 or 1, got {disturbance_order}")
     dlabels = tuple(f"d{j + 1}" for j in range(system.l))
     if disturbance_order == 1:
-        if domain != "d":
-            raise ModelError("disturbance_order=1 applies to discrete designs only")
-        _, G0, G1 = zoh_affine(system.A, system.D, h)
-        D = np.hstack([D, G1 - 0.5 * h * G0])
+        if dt == 0:
+            raise ModelError("disturbance_order=1 applies to discrete designs only (dt > 0)")
+        _, G0, G1 = zoh_affine(system.A, system.D, dt)
+        D = np.hstack([D, G1 - 0.5 * dt * G0])
         dlabels += tuple(f"d{j + 1}'" for j in range(system.l))
     bank = []
     for i in range(system.p):
@@ -316,7 +325,7 @@ def design_bank(system: LTISystem, poles, *, domain: str = "d", h: float = 1e-3,
         labels = dlabels + tuple(f"u{j + 1}" for j in others)
         try:
             bank.append(design_uio(A, B[:, [i]], system.C, np.hstack([D, B[:, others]]), poles,
-                                   domain=domain, h=h, known=(i,), unknown_labels=labels))
+                                   dt=dt, known=(i,), unknown_labels=labels))
         except UIOExistenceError as exc:
             err = UIOExistenceError(exc.condition, f"in bank observer UIO{i + 1}: "
                                     + exc.args[0].split(": ", 1)[1], **exc.details)

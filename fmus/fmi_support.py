@@ -23,6 +23,10 @@ Example
 ...         real_vector(self, "y", "y", causality="output", unit="m/s",
 ...                     depends_on=())              # no direct feedthrough
 ...         real_matrix(self, "K", "K", unit="1")
+...         self.bind_buffer()        # u, y, K become views of one I/O buffer
+...     def do_step(self, t, h):
+...         self.y[:] = self.K @ self.u  # in place: never rebind a buffer array
+...         return True
 """
 
 from __future__ import annotations

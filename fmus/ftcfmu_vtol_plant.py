@@ -139,15 +139,19 @@ class VtolPlant(FtcSlave):
         self.noise = self.plant.draw_noise(self._rng)
         self.y[:] = self.plant.output(self.x, self.noise)
         self.gamma_out[:] = self.plant.gamma(t)
-        self._rng_state = self._rng.bit_generator.state
 
     # ------------------------------------------------------------------ stepping
     def do_step(self, current_time: float, step_size: float) -> bool:
-        self.x[:] = self.plant.step(self.x, self.u.copy(), current_time, step_size)
+        self.x[:] = self.plant.step(self.x, self.u, current_time, step_size)
         self._sample(current_time + step_size)
         return True
 
     # ---------------------------------------------------------------- FMU state
+    def _get_fmu_state(self):
+        # the generator's state is read only here: building it is a dict per call
+        self._rng_state = None if self._rng is None else self._rng.bit_generator.state
+        return super()._get_fmu_state()
+
     def _set_fmu_state(self, state):
         super()._set_fmu_state(state)
         if self._rng is not None and self._rng_state is not None:

@@ -16,10 +16,10 @@ def _designs():
     s = vtol_system()
     out = []
     for dom in ("c", "d"):
-        out.append((f"full-{dom}", design_full_uio(s, FULL_POLES, domain=dom, h=H), FULL_POLES))
-        for i, b in enumerate(design_bank(s, BANK_POLES[0], domain=dom, h=H)):
+        out.append((f"full-{dom}", design_full_uio(s, FULL_POLES, dt=0.0 if dom == "c" else H), FULL_POLES))
+        for i, b in enumerate(design_bank(s, BANK_POLES[0], dt=0.0 if dom == "c" else H)):
             out.append((f"bank0-{dom}-UIO{i + 1}", b, BANK_POLES[0]))
-    for i, b in enumerate(design_bank(s, BANK_POLES[1], domain="d", h=H, disturbance_order=1)):
+    for i, b in enumerate(design_bank(s, BANK_POLES[1], dt=H, disturbance_order=1)):
         out.append((f"bank1-d-UIO{i + 1}", b, BANK_POLES[1]))
     return out
 
@@ -47,7 +47,7 @@ def test_observer_poles(name, des, poles):
     eig = np.sort_complex(np.linalg.eigvals(des.F))
     want = np.asarray(poles, float)
     if des.domain == "d":
-        want = np.exp(want * des.h)
+        want = np.exp(want * des.dt)
     np.testing.assert_allclose(eig, np.sort_complex(want.astype(complex)), rtol=1e-9, atol=1e-12)
 
 
@@ -58,9 +58,9 @@ def test_observer_error_decoupled(name, des, poles):
     (xbar1 = Tinv[:r] x) obeys e+ = F e: the unknown inputs never reach it (eq. 19)."""
     s = vtol_system()
     rng = np.random.default_rng(5)
-    A_d, B_d, GD = discretise_inputs(s, des.h)
-    _, G0, G1 = zoh_affine(s.A, s.D, des.h)
-    column = {"d1": GD[:, 0], "d1'": (G1 - 0.5 * des.h * G0)[:, 0], "u1": B_d[:, 0], "u2": B_d[:, 1]}
+    A_d, B_d, GD = discretise_inputs(s, des.dt)
+    _, G0, G1 = zoh_affine(s.A, s.D, des.dt)
+    column = {"d1": GD[:, 0], "d1'": (G1 - 0.5 * des.dt * G0)[:, 0], "u1": B_d[:, 0], "u2": B_d[:, 1]}
     E = np.column_stack([column[lab] for lab in des.unknown_labels])  # from the model, not from T
     r = des.order
     for _ in range(5):
@@ -76,7 +76,7 @@ def test_observer_error_decoupled(name, des, poles):
 def test_full_observer_bbar1_zero(dom):
     """T = [N D B]: Bbar1 = Tinv[:r] B = 0 and Dbar1 = 0 (eq. 10)."""
     s = vtol_system()
-    des = design_full_uio(s, FULL_POLES, domain=dom, h=H)
+    des = design_full_uio(s, FULL_POLES, dt=0.0 if dom == "c" else H)
     B, D = (s.B, s.D) if dom == "c" else discretise_inputs(s, H)[1:]
     r = des.order
     assert r == s.n - s.l - s.p == 1
@@ -90,7 +90,7 @@ def test_full_observer_bbar1_zero(dom):
 def test_bank_dimensions():
     s = vtol_system()
     for order, q in ((0, 2), (1, 3)):
-        bank = design_bank(s, BANK_POLES[order], domain="d", h=H, disturbance_order=order)
+        bank = design_bank(s, BANK_POLES[order], dt=H, disturbance_order=order)
         assert len(bank) == s.p
         for i, b in enumerate(bank):
             assert b.q == q and b.order == s.n - q and b.known == (i,)
@@ -124,11 +124,11 @@ def test_full_observer_residual_blind_to_faults(act):
         us.append(u)
         x = plant.step(x, u, k * H, H)
     ys, t = np.array(ys), H * np.arange(len(ys))
-    res = _full_residual(design_full_uio(s, None, domain="d", h=H), ys, 0.5)
+    res = _full_residual(design_full_uio(s, None, dt=H), ys, 0.5)
     assert res[0] > 1e-3  # initial error is visible: the check can fail
     assert res[t >= 1.5].max() < 1e-10
     # meanwhile the dedicated observer of the faulty actuator sees the fault
-    bank = design_bank(s, None, domain="d", h=H)[act]
+    bank = design_bank(s, None, dt=H)[act]
     w, rb = np.zeros(bank.order), []
     for y, u in zip(ys, us):
         rb.append(np.linalg.norm(bank.residual(w, y)))
@@ -140,7 +140,7 @@ def test_full_observer_residual_blind_to_faults(act):
 def test_full_observer_residual_on_paper_runs(vtol_runs):
     """Same on the recorded closed-loop runs with the eq. 29 disturbance: the residual only
     carries the O(h^3) intra-step disturbance leakage (~1e-9), nothing of the fault."""
-    des = design_full_uio(vtol_system(), None, domain="d", h=H)
+    des = design_full_uio(vtol_system(), None, dt=H)
     for act, run in vtol_runs.items():
         res = _full_residual(des, run.y, 0.0)
         assert res[run.t < 1.0].max() < 1e-12
@@ -167,7 +167,7 @@ def _vhat_generic(des, A, E, rng):
 
 def test_eq23_corrected():
     s = vtol_system()
-    des = design_full_uio(s, FULL_POLES, domain="c")
+    des = design_full_uio(s, FULL_POLES, dt=0.0)
     E = np.hstack([s.D, s.B])
     P = des.error_to_unknown_input()
     assert P.shape == (s.l + s.p, des.order)
@@ -185,7 +185,7 @@ def test_eq23_corrected():
 def test_eq23_zero_error_when_converged():
     """w = xbar1 gives vhat = v exactly, for any v (decoupling)."""
     s = vtol_system()
-    des = design_full_uio(s, FULL_POLES, domain="c")
+    des = design_full_uio(s, FULL_POLES, dt=0.0)
     rng = np.random.default_rng(2)
     x, v = rng.standard_normal(s.n), rng.standard_normal(s.l + s.p)
     w = (des.Tinv @ x)[:des.order]
@@ -208,7 +208,7 @@ def test_condition_rank_E():
     s = vtol_system()
     bad = _vtol_with(D=s.B[:, [0]])  # disturbance along actuator 1
     with pytest.raises(UIOExistenceError, match=r"rank\(E\) = q.*rank 2 < 3") as ei:
-        design_full_uio(bad, None, domain="c")
+        design_full_uio(bad, None, dt=0.0)
     assert ei.value.condition == "rank(E) = q"
     assert ei.value.details == {"rank_E": 2, "q": 3}
     assert "d1, u1, u2" in str(ei.value)
@@ -220,7 +220,7 @@ def test_condition_rank_CE():
     bad = _vtol_with(C=C)
     assert np.allclose(bad.C @ bad.D, 0)
     with pytest.raises(UIOExistenceError, match=r"rank\(C E\) = 2 but rank\(E\) = 3") as ei:
-        design_full_uio(bad, None, domain="c")
+        design_full_uio(bad, None, dt=0.0)
     assert ei.value.condition == "rank(C[D B]) = rank([D B])"
     assert ei.value.details == {"rank_CE": 2, "rank_E": 3}
     assert "rank(C[D B]) = rank([D B])" in str(ei.value)
@@ -229,7 +229,7 @@ def test_condition_rank_CE():
 def test_condition_m_ge_q():
     bad = _vtol_with(C=vtol_system().C[:2])
     with pytest.raises(UIOExistenceError, match=r"3 unknown inputs but only 2 outputs") as ei:
-        design_full_uio(bad, None, domain="c")
+        design_full_uio(bad, None, dt=0.0)
     assert ei.value.condition == "m >= q"
     assert ei.value.details == {"q": 3, "m": 2}
     assert "m >= q" in str(ei.value)
@@ -243,14 +243,14 @@ def test_condition_detectable(dom):
     C = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     bad = LTISystem(A, B, C, D)
     with pytest.raises(UIOExistenceError, match=r"unobservable unstable eigenvalues") as ei:
-        design_full_uio(bad, (-5.0,), domain=dom, h=0.01)
+        design_full_uio(bad, (-5.0,), dt=0.0 if dom == "c" else 0.01)
     e = ei.value
     assert e.condition == "(A~1, C~1) detectable" and "(A~1, C~1) detectable" in str(e)
     want = 1.0 if dom == "c" else np.exp(0.01)
     assert np.allclose(e.details["eigenvalues"], [want]) and np.allclose(e.details["unobservable"], [want])
     assert f"{want:.6f}".rstrip("0") in str(e)
     # the same structure with a stable A~1 designs fine (nothing to place)
-    ok = design_full_uio(LTISystem(np.diag([-1.0, -1.0, -2.0]), B, C, D), (-5.0,), domain=dom, h=0.01)
+    ok = design_full_uio(LTISystem(np.diag([-1.0, -1.0, -2.0]), B, C, D), (-5.0,), dt=0.0 if dom == "c" else 0.01)
     assert ok.L.shape == (1, 0) and np.allclose(np.linalg.eigvals(ok.F), -1.0 if dom == "c" else np.exp(-0.01))
 
 
@@ -258,7 +258,7 @@ def test_bank_error_names_observer():
     s = vtol_system()
     bad = _vtol_with(D=s.B[:, [1]])  # d along actuator 2: UIO1 treats [d, u2] as unknown
     with pytest.raises(UIOExistenceError, match=r"in bank observer UIO1") as ei:
-        design_bank(bad, None, domain="d", h=H)
+        design_bank(bad, None, dt=H)
     assert ei.value.condition == "rank(E) = q"
 
 
@@ -266,7 +266,7 @@ def test_design_uio_generic_residual_identity():
     """r = y - C xhat = Q (U3 y - C~1 w) for any w, y (the documented residual fact)."""
     s = vtol_system()
     rng = np.random.default_rng(3)
-    for des in design_bank(s, BANK_POLES[0], domain="d", h=H) + (design_full_uio(s, None),):
+    for des in design_bank(s, BANK_POLES[0], dt=H) + (design_full_uio(s, None),):
         for _ in range(5):
             w, y = rng.standard_normal(des.order), rng.standard_normal(s.m)
             np.testing.assert_allclose(y - des.C @ des.xhat(w, y), des.residual(w, y), atol=1e-12)
