@@ -16,6 +16,11 @@ value-reference and value arrays built once.  The figure is the best of 3 repeat
 4x4 numpy step with 2 inputs and 10 outputs (stock ``Fmi2Slave`` accessors) is the
 floor: what pythonfmu's wrapper costs per cycle before any model code.
 
+A second table times the same cycles on the slave's Python object itself
+(``set_real``, ``do_step``, ``get_real`` called directly, no FMI wrapper, no
+fmpy): the FMU's own code.  The difference between the two tables is what the
+wrapper and fmpy add.
+
     python benchmarks/bench_fmus.py [--fmus DIR] [--repeat 3] [--cycles 3000]
 
 ``--fmus`` defaults to a fresh build into a temporary directory.
@@ -134,18 +139,22 @@ class Driven:
         self.s.freeInstance()
 
 
-def time_phase(fmu: Driven, u: np.ndarray, k0: int, k1: int, repeat: int, cycles: int) -> float:
+def time_phase(fmu, u: np.ndarray, k0: int, k1: int, repeat: int, cycles: int) -> float:
     """Best over ``repeat`` of the mean cycle time (s) over ``cycles`` cycles of steps k0..k1."""
     u = np.ascontiguousarray(u, dtype=float)
     for k in range(k0):  # reach the phase (untimed)
         fmu.cycle(u[k], k)
-    state = fmu.s.getFMUstate() if fmu.can_state else None
+    in_process = isinstance(fmu, InProcess)
+    if not fmu.can_state:
+        state = None
+    else:
+        state = fmu.s._get_fmu_state() if in_process else fmu.s.getFMUstate()
     best = np.inf
     for _ in range(repeat):
         total, done = 0.0, 0
         while done < cycles:
             if state is not None:
-                fmu.s.setFMUstate(state)
+                fmu.s._set_fmu_state(state) if in_process else fmu.s.setFMUstate(state)
             n = min(cycles - done, k1 - k0) if state is not None else cycles  # no state: run on
             t = time.perf_counter()
             for k in range(k0, k0 + n):
@@ -154,6 +163,38 @@ def time_phase(fmu: Driven, u: np.ndarray, k0: int, k1: int, repeat: int, cycles
             done += n
         best = min(best, total / done)
     return best
+
+
+class InProcess:
+    """A slave class instantiated in this process and driven through its Python methods."""
+
+    def __init__(self, cls: type, name: str):
+        from pythonfmu.enums import Fmi2Causality
+        from pythonfmu.variables import Real
+
+        self.s = cls(instance_name=f"{name}_py")
+        self.s.setup_experiment(0.0, None, None)
+        self.s.enter_initialization_mode()
+        self.s.exit_initialization_mode()
+        vr = {v.name: r for r, v in self.s.vars.items()}
+        self.in_vr = [vr[n] for n in INPUTS[name]]
+        self.out_vr = [r for r, v in self.s.vars.items() if v.causality == Fmi2Causality.output and isinstance(v, Real)]
+        self.can_state = hasattr(self.s, "_ftcfmu_registry")
+
+    def cycle(self, row: np.ndarray, k: int) -> None:
+        self.s.set_real(self.in_vr, row.tolist())
+        self.s.do_step(k * H, H)
+        self.s.get_real(self.out_vr)
+
+
+def python_classes() -> dict[str, type]:
+    from ftcfmu.fmus.ftcfmu_pim_controller import PimController
+    from ftcfmu.fmus.ftcfmu_uio_bank import UioBank
+    from ftcfmu.fmus.ftcfmu_vtol_plant import VtolPlant
+
+    ns: dict = {}
+    exec(compile(MINIMAL, "minimal", "exec"), ns)
+    return {"VtolPlant": VtolPlant, "UioBank": UioBank, "PimController": PimController, "Minimal": ns["Minimal"]}
 
 
 def main(argv=None) -> int:
@@ -185,6 +226,12 @@ def main(argv=None) -> int:
                     fmu.close()
             print(f"{name:<14}" + "".join(f"{1e6 * c:>14.1f}" for c in cells))
         print("(Minimal: stock pythonfmu FMU, one 4x4 numpy step, 2 inputs, 10 outputs: the wrapper's floor)")
+        print("\nthe same cycles on the slave's Python object (set_real, do_step, get_real; no wrapper, no fmpy)")
+        print(f"{'FMU':<14}" + "".join(f"{p[0]:>14}" for p in PHASES))
+        for name, cls in python_classes().items():
+            cells = [time_phase(InProcess(cls, name), inputs[variant][name], k0, k1, args.repeat, args.cycles)
+                     for _, variant, k0, k1 in PHASES]
+            print(f"{name:<14}" + "".join(f"{1e6 * c:>14.1f}" for c in cells))
     return 0
 
 

@@ -308,16 +308,8 @@ class Diagnoser:
         st = state.copy()
         st[lin] = self.step_map @ z  # observers, memory, residuals, xhat, discrete fhat
         self._latch_alarms(st, t)
-        have = state[L.have_prev]
         if self.config.method == "discrete":
-            st[L.have_prev] = min(have + 1.0, 2.0)
-            if not have:  # eq. (22) needs one previous sample
-                st[L.fhat] = state[L.fhat]
-                fhat = None
-            else:
-                fhat = st[L.fhat]
-            u_ref = state[L.u_prev]
-            instrument = state[L.u_prev2] if have >= 2 else u_ref  # u_{k-2}: uncorrelated with fhat_{k-1}'s noise
+            fhat, u_ref, instrument = self._discrete_fault(st, state)
         else:
             fhat, u_ref = self._filtered_fault(st, y, u, ydot)
             st[L.fhat] = fhat
@@ -347,6 +339,21 @@ class Diagnoser:
             if st[L.t_det] != st[L.t_det]:  # first alarm
                 st[L.t_det] = t
                 st[L.span("S_fu", "S_w")] = 0.0  # gamma estimation window restarts at detection
+
+    def _discrete_fault(self, st: np.ndarray, state: np.ndarray):
+        """Eq. (22) on the ZOH model: the step map's ``fhat`` rows, valid from the second sample.
+
+        Returns ``(fhat or None, u it refers to, instrument)``; the instrument
+        is ``u_{k-2}``, uncorrelated with the noise in ``fhat_{k-1}``.
+        """
+        L = self.layout
+        have = state[L.have_prev]
+        st[L.have_prev] = min(have + 1.0, 2.0)
+        u_ref = state[L.u_prev]
+        if not have:  # no previous sample yet: keep the estimate
+            st[L.fhat] = state[L.fhat]
+            return None, u_ref, u_ref
+        return st[L.fhat], u_ref, state[L.u_prev2] if have >= 2 else u_ref
 
     def _filtered_fault(self, st, y, u, ydot):
         """Continuous eq. (22): measured ``ydot`` ('ydot') or its derivative-free filtered form."""
