@@ -170,6 +170,7 @@ class Diagnoser:
         thr = np.broadcast_to(np.asarray(c.threshold, float), (s.p,)).copy()
         thr.setflags(write=False)
         self.threshold = thr
+        self._thresholds = tuple(thr.tolist())
         self._alpha_r = np.exp(-c.h / c.residual_tau) if c.residual_tau > 0 else 0.0
         self._alpha_g = np.exp(-c.h / c.tau_gamma) if c.tau_gamma > 0 else 0.0
         self._hold_steps = int(np.ceil(c.hold_time / c.h - 1e-9))
@@ -321,21 +322,25 @@ class Diagnoser:
         return st
 
     def _latch_alarms(self, st: np.ndarray, t: float) -> None:
-        """Norm, low-pass, threshold, hold time; latch new alarms and restart the gamma window."""
-        L = self.layout
+        """Norm, low-pass, threshold, hold time; latch new alarms and restart the gamma window.
+
+        The per-actuator bookkeeping runs on plain floats: for a handful of
+        actuators that is several times faster than tiny-array numpy calls.
+        """
+        L, a = self.layout, self._alpha_r
         r = st[L.residuals]
-        raw = np.sqrt(self._block_sum @ (r * r))
-        nf = st[L.norm_f]
-        nf *= self._alpha_r
-        nf += (1.0 - self._alpha_r) * raw
-        above = st[L.above]
-        above += 1.0
-        above *= nf > self.threshold
-        newly = (above > self._hold_steps) & (st[L.alarm] == 0)
-        if np.count_nonzero(newly):
-            st[L.alarm][newly] = 1.0
-            idx = np.flatnonzero(st[L.alarm])
-            st[L.isolated] = idx[0] + 1 if idx.size == 1 else -1
+        raw = np.sqrt(self._block_sum @ (r * r)).tolist()
+        nf, above, alarm = st[L.norm_f].tolist(), st[L.above].tolist(), st[L.alarm].tolist()
+        newly = False
+        for i, thr in enumerate(self._thresholds):
+            nf[i] = a * nf[i] + (1.0 - a) * raw[i]
+            above[i] = above[i] + 1.0 if nf[i] > thr else 0.0
+            if not alarm[i] and above[i] > self._hold_steps:
+                alarm[i], newly = 1.0, True
+        st[L.norm_f], st[L.above], st[L.alarm] = nf, above, alarm
+        if newly:
+            idx = [i for i, on in enumerate(alarm) if on]
+            st[L.isolated] = idx[0] + 1 if len(idx) == 1 else -1
             if st[L.t_det] != st[L.t_det]:  # first alarm
                 st[L.t_det] = t
                 st[L.span("S_fu", "S_w")] = 0.0  # gamma estimation window restarts at detection
@@ -380,15 +385,18 @@ class Diagnoser:
         return fhat, u_ref
 
     def _estimate_gamma(self, st, fhat, u_ref, instrument) -> None:
-        """Eq. (24) corrected: ``gamma = -S(f z) / S(u z)`` over an exponential window."""
+        """Eq. (24) corrected: ``gamma = -S(f z) / S(u z)`` over an exponential window (plain floats)."""
         L, c, ag = self.layout, self.config, self._alpha_g
-        S = st[L.span("S_fu", "S_uu")].reshape(2, -1)  # rows S(f z), S(u z) (a view)
-        S *= ag
-        S += np.array((fhat, u_ref)) * instrument
-        st[L.S_w] = W = ag * st[L.S_w] + 1.0  # the window's total weight
-        ok = S[1] > W * c.u_min ** 2  # mean of u z over the window
-        if np.count_nonzero(ok):
-            st[L.gamma][ok] = np.minimum(np.maximum(-S[0, ok] / S[1, ok], 0.0), c.gamma_max)
+        f, ur, z = fhat.tolist(), u_ref.tolist(), instrument.tolist()
+        s_fz, s_uz, gamma = st[L.S_fu].tolist(), st[L.S_uu].tolist(), st[L.gamma].tolist()
+        weight = ag * float(st[L.S_w]) + 1.0  # the window's total weight
+        floor = weight * c.u_min ** 2  # guard: mean of u z over the window above u_min^2
+        for i in range(len(f)):
+            s_fz[i] = ag * s_fz[i] + f[i] * z[i]
+            s_uz[i] = ag * s_uz[i] + ur[i] * z[i]
+            if s_uz[i] > floor:
+                gamma[i] = min(max(-s_fz[i] / s_uz[i], 0.0), c.gamma_max)
+        st[L.S_fu], st[L.S_uu], st[L.S_w], st[L.gamma] = s_fz, s_uz, weight, gamma
 
     def outputs(self, st: np.ndarray) -> DiagnosisOutputs:
         """Outputs of a state after a step (residuals, alarms and ``xhat`` are those of t_k)."""
