@@ -61,13 +61,14 @@ def simulate_closed_loop(plant: DiscretePlant, diag: Diagnoser, ctrl: Accommodat
     rng = plant.noise_rng()
     ds, cs = diag.initial_state(), ctrl.initial_state()
     ydot_needed = diag.config.method == "ydot"
+    X, Y, U, XH, GAMMA = (rec[name] for name in ("x", "y", "u", "xhat", "gamma"))
     for k in range(T):
         t = t0 + k * h
         y = plant.output(x, plant.draw_noise(rng))
         xh = diag.xhat(ds, y)
         u = ctrl.control(cs, xh)
         g = plant.gamma(t)
-        rec["x"][k], rec["y"][k], rec["u"][k], rec["xhat"][k], rec["gamma"][k] = x, y, u, xh, g
+        X[k], Y[k], U[k], XH[k], GAMMA[k] = x, y, u, xh, g
         mode[k] = ctrl.active(cs)
         if k == nsteps:
             break

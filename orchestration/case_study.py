@@ -78,9 +78,10 @@ class Scenario:
             raise ScenarioError(f"actuator listed twice: {list(self.actuators)}")
         if len(self.magnitude) not in (1, len(self.actuators)):
             raise ScenarioError(f"{len(self.magnitude)} magnitudes for {len(self.actuators)} actuators")
-        for g in self.magnitude:
+        mags = self.magnitude * len(self.actuators) if len(self.magnitude) == 1 else self.magnitude
+        for a, g in zip(self.actuators, mags):
             try:  # the core's fault model owns the rule gamma in [0, 1)
-                ActuatorFault(self.actuators[0] - 1, g, 0.0)
+                ActuatorFault(a - 1, g, 0.0)
             except ModelError as exc:
                 raise ScenarioError(str(exc)) from None
         finite = dict(onset=self.onset, ramp=self.ramp, start=self.start, stop=self.stop, step=self.step,
