@@ -21,9 +21,12 @@ A second table times the same cycles on the slave's Python object itself
 fmpy): the FMU's own code.  The difference between the two tables is what the
 wrapper and fmpy add.
 
-    python benchmarks/bench_fmus.py [--fmus DIR] [--repeat 3] [--cycles 3000]
+    python benchmarks/bench_fmus.py [--fmus DIR] [--repeat 3] [--cycles 3000] [--cpu]
 
-``--fmus`` defaults to a fresh build into a temporary directory.
+``--fmus`` defaults to a fresh build into a temporary directory.  ``--cpu`` times
+with the process's CPU clock instead of the wall clock: steadier on a shared,
+loaded machine (the wrapper and the FMUs run in this process, so their work
+counts; time spent waiting for a core does not).
 """
 from __future__ import annotations
 
@@ -139,6 +142,9 @@ class Driven:
         self.s.freeInstance()
 
 
+CLOCK = time.perf_counter
+
+
 def time_phase(fmu, u: np.ndarray, k0: int, k1: int, repeat: int, cycles: int) -> float:
     """Best over ``repeat`` of the mean cycle time (s) over ``cycles`` cycles of steps k0..k1."""
     u = np.ascontiguousarray(u, dtype=float)
@@ -156,10 +162,10 @@ def time_phase(fmu, u: np.ndarray, k0: int, k1: int, repeat: int, cycles: int) -
             if state is not None:
                 fmu.s._set_fmu_state(state) if in_process else fmu.s.setFMUstate(state)
             n = min(cycles - done, k1 - k0) if state is not None else cycles  # no state: run on
-            t = time.perf_counter()
+            t = CLOCK()
             for k in range(k0, k0 + n):
                 fmu.cycle(u[k], k)
-            total += time.perf_counter() - t
+            total += CLOCK() - t
             done += n
         best = min(best, total / done)
     return best
@@ -202,7 +208,10 @@ def main(argv=None) -> int:
     ap.add_argument("--fmus", type=Path, help="directory with the three built FMUs (default: build now)")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--cycles", type=int, default=3000)
+    ap.add_argument("--cpu", action="store_true", help="time with the process CPU clock (shared machines)")
     args = ap.parse_args(argv)
+    global CLOCK
+    CLOCK = time.process_time if args.cpu else time.perf_counter
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         if args.fmus is None:
@@ -214,7 +223,7 @@ def main(argv=None) -> int:
         fmus["Minimal"] = build_minimal(tmp / "minimal")
         inputs = loop_inputs()
         print(f"us per setReal + doStep + getReal cycle (best of {args.repeat} x {args.cycles} cycles, "
-              "batched value references)")
+              f"batched value references, {'CPU' if args.cpu else 'wall'} clock)")
         print(f"{'FMU':<14}" + "".join(f"{p[0]:>14}" for p in PHASES))
         for name, path in fmus.items():
             cells = []
