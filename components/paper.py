@@ -16,7 +16,7 @@ from .lti import vtol_system
 
 __all__ = ["vtol_system", "H", "STOP", "E", "KN", "DISTURBANCE_GAIN", "DISTURBANCE_BIAS", "DISTURBANCE_ONSET",
            "FAULT_ACTUATOR", "FAULT_MAGNITUDE", "FAULT_ONSET", "STATE_UNITS", "STATE_NAMES", "OUTPUT_UNITS",
-           "OUTPUT_NAMES", "INPUT_NAMES"]
+           "OUTPUT_NAMES", "NO_UNIT_NOTE", "INPUT_NAMES"]
 
 
 def _frozen(a) -> np.ndarray:
@@ -43,7 +43,8 @@ FAULT_ONSET = 2.0  #: ... from 2 s
 # Physical meaning of the VTOL signals (section 4), for FMU units and descriptions.
 STATE_NAMES = ("horizontal velocity", "vertical velocity", "pitch rate", "pitch angle")
 STATE_UNITS = ("m/s", "m/s", "rad/s", "rad")
-OUTPUT_NAMES = ("measured horizontal velocity x[1]", "measured vertical velocity x[2]", "measured pitch rate x[3]",
-                "measured x[2] + x[3] + x[4]; mixes m/s, rad/s and rad, so no unit")
+OUTPUT_NAMES = ("measured horizontal velocity", "measured vertical velocity", "measured pitch rate",
+                "measured x[2] + x[3] + x[4]")
+NO_UNIT_NOTE = "mixes m/s, rad/s and rad, so no unit"  #: why y[4] has no unit
 OUTPUT_UNITS = ("m/s", "m/s", "rad/s", None)
 INPUT_NAMES = ("collective pitch command (actuator 1)", "longitudinal cyclic command (actuator 2)")

@@ -29,6 +29,7 @@ from ftcfmu.fmus.fmi_support import FtcSlave, integer, real, real_element, real_
 
 _VTOL = paper.vtol_system()
 N, P, M, L = _VTOL.n, _VTOL.p, _VTOL.m, _VTOL.l
+Y_DESC = list(paper.OUTPUT_NAMES[:3]) + [f"{paper.OUTPUT_NAMES[3]} ({paper.NO_UNIT_NOTE})"]
 _DEFAULT = DiagnoserConfig(h=paper.H)  # the core's defaults are the start values
 #: the estimator codes an FMU accepts (no measured derivative among its inputs)
 _CODES = {ESTIMATOR_CODES[m]: m for m in SAMPLED_ESTIMATORS}
@@ -105,7 +106,7 @@ class UioBank(FtcSlave):
         integer(self, "disturbance_order", causality="parameter",
                 description="0: bank decouples a disturbance held over each step; 1: also its first-order "
                             "variation inside a step")
-        real_vector(self, "y", "y", causality="input", unit=paper.OUTPUT_UNITS, description=list(paper.OUTPUT_NAMES))
+        real_vector(self, "y", "y", causality="input", unit=paper.OUTPUT_UNITS, description=Y_DESC)
         real_vector(self, "u", "u", causality="input",
                     description=[f"control of actuator {i + 1} applied over the coming step" for i in range(P)])
         ydeps = tuple(f"y[{k + 1}]" for k in range(M))

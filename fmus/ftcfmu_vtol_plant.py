@@ -23,7 +23,8 @@ from ftcfmu.fmus.fmi_support import FtcSlave, boolean, integer, real, real_matri
 
 _VTOL = paper.vtol_system()
 N, P, M, L = _VTOL.n, _VTOL.p, _VTOL.m, _VTOL.l  # 4 states, 2 actuators, 4 outputs, 1 disturbance
-OUTPUT_DESC = tuple(f"{d} (+ noise)" for d in paper.OUTPUT_NAMES)
+OUTPUT_DESC = tuple(f"{d} x[{i + 1}] (+ noise)" for i, d in enumerate(paper.OUTPUT_NAMES[:3])) + (
+    f"{paper.OUTPUT_NAMES[3]} (+ noise); {paper.NO_UNIT_NOTE}",)
 
 
 class VtolPlant(FtcSlave):
