@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .diagnosis import Diagnoser, DiagnoserConfig
+from . import paper
 from .lti import vtol_system
 from .pim import PAPER_E, Accommodator, ActivationConfig, PimDesign, paper_reference_model
 from .plant import DiscretePlant, PlantConfig, paper_disturbance, paper_fault
@@ -53,38 +54,39 @@ def simulate_closed_loop(plant: DiscretePlant, diag: Diagnoser, ctrl: Accommodat
     nsteps = int(round((stop - t0) / h))
     s = plant.config.system
     T = nsteps + 1
-    rec = {k: np.zeros((T, d)) for k, d in
-           dict(x=s.n, y=s.m, u=s.p, xhat=s.n, gamma=s.p, gamma_hat=s.p, fhat=s.p, norms=s.p, alarms=s.p).items()}
-    iso, mode = np.zeros(T), np.zeros(T)
+    rec = {k: np.zeros((T, d)) for k, d in dict(x=s.n, y=s.m, u=s.p, xhat=s.n, gamma=s.p).items()}
+    mode = np.zeros(T)
+    D, L = np.zeros((T, diag.state_size)), diag.layout  # row k: diagnoser state after step k
     x = plant.config.x0.copy()
     rng = plant.noise_rng()
     ds, cs = diag.initial_state(), ctrl.initial_state()
-    gh, alarms = np.zeros(s.p), np.zeros(s.p)
+    ydot_needed = diag.config.method == "ydot"
+    X, Y, U, XH, GAMMA = (rec[name] for name in ("x", "y", "u", "xhat", "gamma"))
     for k in range(T):
         t = t0 + k * h
         y = plant.output(x, plant.draw_noise(rng))
         xh = diag.xhat(ds, y)
         u = ctrl.control(cs, xh)
         g = plant.gamma(t)
-        rec["x"][k], rec["y"][k], rec["u"][k], rec["xhat"][k], rec["gamma"][k] = x, y, u, xh, g
+        X[k], Y[k], U[k], XH[k], GAMMA[k] = x, y, u, xh, g
         mode[k] = ctrl.active(cs)
         if k == nsteps:
-            rec["gamma_hat"][k], rec["alarms"][k] = gh, alarms
             break
-        cs = ctrl.step(cs, t, gh, alarms, g if oracle else None)
-        ydot = s.C @ plant.derivative(x, u, t) if diag.config.method == "ydot" else None
-        ds, out = diag.step(ds, t, y, u, ydot)
-        gh, alarms = out.gamma_hat, out.alarms
-        rec["gamma_hat"][k], rec["fhat"][k], rec["norms"][k], rec["alarms"][k] = gh, out.fhat, out.norms, alarms
-        iso[k] = out.isolated
+        # the controller sees the diagnoser outputs of the previous step
+        cs = ctrl.step(cs, t, ds[L.gamma_hat], ds[L.alarm], g if oracle else None)
+        ds = diag.step(ds, t, y, u, s.C @ plant.derivative(x, u, t) if ydot_needed else None)
+        D[k] = ds
         x = plant.step(x, u, t, h)
+    if nsteps > 0:  # the last row is not stepped: it holds the latest estimates and alarms
+        D[nsteps, L.gamma_hat], D[nsteps, L.alarm] = D[nsteps - 1, L.gamma_hat], D[nsteps - 1, L.alarm]
     return ClosedLoopResult(
-        t=t0 + h * np.arange(T), isolated=iso, mode=mode,
-        detection_time=float(diag.view(ds, "t_det")[0]), activation_time=ctrl.activation_time(cs), **rec)
+        t=t0 + h * np.arange(T), mode=mode, gamma_hat=D[:, L.gamma_hat], fhat=D[:, L.fhat], norms=D[:, L.norm_f],
+        alarms=D[:, L.alarm], isolated=D[:, L.isolated], detection_time=diag.detection_time(ds),
+        activation_time=ctrl.activation_time(cs), **rec)
 
 
-def paper_closed_loop(stop: float = 7.0, *, h: float = 1e-3, actuator: int = 1, magnitude: float = 0.7,
-                      onset: float = 2.0, fault: bool = True, disturbance: bool = True, noise_std: float = 0.0,
+def paper_closed_loop(stop: float = paper.STOP, *, h: float = paper.H, actuator: int = paper.FAULT_ACTUATOR,
+                      magnitude: float = paper.FAULT_MAGNITUDE, onset: float = paper.FAULT_ONSET, fault: bool = True, disturbance: bool = True, noise_std: float = 0.0,
                       seed: int = 0, activation: str = "settled",
                       diagnoser: DiagnoserConfig | None = None) -> tuple[ClosedLoopResult, Diagnoser]:
     """The paper's scenario (section 4) in-process: VTOL, eq. (28) gains, eq. (29) disturbance, eq. (30) fault.

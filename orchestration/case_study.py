@@ -21,9 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ftcfmu.components.diagnosis import DiagnoserConfig
+from ftcfmu.components.diagnosis import calibrate_threshold as threshold_from_run
+from ftcfmu.components.lti import ModelError
+
 from .figures import FIGURES
 from .report import summarize
-from .scenario import CALIBRATION_SEED_OFFSET, N_U, VARIANTS, Scenario, scenario_system
+from .scenario import CALIBRATION_SEED_OFFSET, N_U, VARIANTS, Scenario, ScenarioError, scenario_system
 
 __all__ = ["OUTPUTS", "calibrate_threshold", "clear_outputs", "ensure_fmus", "run_case_study"]
 
@@ -59,9 +63,11 @@ def calibrate_threshold(sc: Scenario, fmu_dir: Path, out: Path) -> float:
     cal = replace(sc, seed=sc.seed + CALIBRATION_SEED_OFFSET)
     system = scenario_system(cal, "disturbed", fmu_dir, threshold=1e9)
     res = run(system, out_dir=out, csv_name="calibration.csv")
-    keep = res["time"] >= sc.start + 0.1
-    peak = max(float(np.max(res[f"uio.r_norm[{j + 1}]"][keep], initial=0.0)) for j in range(N_U))
-    return sc.calibration_factor * peak
+    norms = np.column_stack([res[f"uio.r_norm[{j + 1}]"] for j in range(N_U)])
+    try:  # the core owns the calibration rule (factor x largest norm after the start-up skip)
+        return threshold_from_run(res["time"], norms, factor=sc.calibration_factor)
+    except ModelError as exc:
+        raise ScenarioError(f"threshold calibration: {exc}") from None
 
 
 def run_case_study(sc: Scenario, out: Path, fmu_dir: Path = Path("fmus")) -> dict:
@@ -78,7 +84,7 @@ def run_case_study(sc: Scenario, out: Path, fmu_dir: Path = Path("fmus")) -> dic
     elif sc.noise_std > 0:
         thr = calibrate_threshold(sc, fmu_dir, out)
     else:
-        thr = 1e-6
+        thr = float(DiagnoserConfig.threshold)
     results = {}
     for v in VARIANTS:
         system = scenario_system(sc, v, fmu_dir, threshold=thr)

@@ -24,6 +24,8 @@ import warnings
 from pathlib import Path
 from typing import Sequence
 
+from ftcfmu.components.diagnosis import DiagnoserConfig
+
 from . import formats
 from .scenario import Scenario, ScenarioError, VARIANTS
 from .system import ALGORITHMS, System, SystemFileError
@@ -71,8 +73,8 @@ def _parser() -> argparse.ArgumentParser:
     _add_system_options(s, "system file (.toml) or .ssp to run instead of the case study")
     c = r.add_argument_group("the case study (without --system)")
     c.add_argument("--fmu-dir", help="where the FMUs are built (default: fmus/)")
-    c.add_argument("--actuator", type=int, action="append", help="faulty actuator, 1-based (repeatable; default 2)")
-    c.add_argument("--magnitude", type=float, action="append", help="loss gamma in [0, 1) (per --actuator; default 0.7)")
+    c.add_argument("--actuator", type=int, action="append", help=f"faulty actuator, 1-based (repeatable; default {d.actuators[0]})")
+    c.add_argument("--magnitude", type=float, action="append", help=f"loss gamma in [0, 1) (per --actuator; default {d.magnitude[0]})")
     c.add_argument("--onset", type=float, help=f"fault onset t_f (s) (default {d.onset})")
     c.add_argument("--ramp", type=float, help="incipient fault ramp time (s); 0 = abrupt (default)")
     c.add_argument("--no-disturbance", action="store_true", help="switch the unknown input of eq. 29 off")
@@ -82,14 +84,14 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--activation", help="settled (default) | oracle | immediate | never")
     c.add_argument("--delta-th", type=float, help=f"oracle threshold on |gamma - gamma_hat| (default {d.delta_th})")
     c.add_argument("--delta-settle", type=float,
-                   help="settled test: max spread of gamma_hat (default 1e-3; 0.02 with noise)")
+                   help=f"settled test: max spread of gamma_hat (default {d.delta_settle}; {NOISY_DEFAULTS['delta_settle']} with noise)")
     c.add_argument("--window", type=float, help=f"settled test: window (s) (default {d.window})")
-    c.add_argument("--threshold", type=float, help="residual threshold (default: 1e-6, or calibrated with noise)")
-    c.add_argument("--hold-time", type=float, help="residual must stay above threshold this long (s) (default 0)")
+    c.add_argument("--threshold", type=float, help=f"residual threshold (default: {DiagnoserConfig.threshold}, or calibrated with noise)")
+    c.add_argument("--hold-time", type=float, help=f"residual must stay above threshold this long (s) (default {d.hold_time})")
     c.add_argument("--residual-tau", type=float,
-                   help="residual low-pass time constant (s) (default 0; 0.01 with noise)")
+                   help=f"residual low-pass time constant (s) (default {d.residual_tau}; {NOISY_DEFAULTS['residual_tau']} with noise)")
     c.add_argument("--tau-gamma", type=float,
-                   help="gamma least-squares window time constant (s) (default 0.1; 0.2 with noise)")
+                   help=f"gamma least-squares window time constant (s) (default {d.tau_gamma}; {NOISY_DEFAULTS['tau_gamma']} with noise)")
 
     b = sub.add_parser("build", help="build the project FMUs", description="Build the three FMUs.")
     b.add_argument("--out", default=None, help="output directory (default: fmus/)")

@@ -139,8 +139,9 @@ def _open_loop(u_of_t, fault, cfg, stop=3.0):
     for k in range(int(round(stop / H))):
         t = k * H
         u = u_of_t(t)
-        st, o = diag.step(st, t, plant.output(x), u)
-        out.append((t, o.gamma_hat.copy(), o.isolated))
+        st = diag.step(st, t, plant.output(x), u)
+        o = diag.outputs(st)
+        out.append((t, o.gamma_hat, o.isolated))
         x = plant.step(x, u, t, H)
     return out
 
@@ -188,3 +189,17 @@ def test_diagnoser_config_errors():
     d = Diagnoser(s, DiagnoserConfig(method="ydot"))
     with pytest.raises(ModelError, match="ydot"):
         d.step(d.initial_state(), 0.0, np.zeros(4), np.zeros(2))
+
+
+def test_calibrate_threshold_ignores_startup():
+    """A start-up transient (first 0.1 s) does not set the threshold; the largest later norm does."""
+    from ftcfmu.components.diagnosis import calibrate_threshold
+
+    t = 1.0 + H * np.arange(1001)
+    norms = np.column_stack([np.full(t.size, 1e-4), np.full(t.size, 2e-4)])
+    norms[:50, 0] = 5.0  # transient inside the skipped start-up
+    norms[700, 1] = 3e-4
+    assert calibrate_threshold(t, norms, factor=2.0) == pytest.approx(6e-4, rel=1e-12)
+    assert calibrate_threshold(t, norms, factor=2.0, skip=0.0) == pytest.approx(10.0, rel=1e-12)
+    with pytest.raises(ModelError, match="factor"):
+        calibrate_threshold(t, norms, factor=0.0)
