@@ -21,7 +21,7 @@ from fmpy.model_description import ModelDescription, ModelVariable
 
 from .system import System, SystemFileError, SystemFileWarning, flatten_value, split_ref
 
-__all__ = ["CheckedComponent", "CheckedSystem", "check_system", "gauss_seidel_order"]
+__all__ = ["CheckedComponent", "CheckedSystem", "check_system"]
 
 log = logging.getLogger(__name__)
 
@@ -60,11 +60,8 @@ class CheckedSystem:
 
     system: System
     components: tuple[CheckedComponent, ...]
-    #: Gauss-Seidel order (indices into ``components``)
-    order: tuple[int, ...]
     #: "comp.var" of every recorded variable
     record: tuple[str, ...]
-    unconnected_inputs: tuple[str, ...]
 
     def index(self, name: str) -> int:
         return next(i for i, c in enumerate(self.components) if c.name == name)
@@ -135,58 +132,6 @@ def _resolve_starts(comp, variables, where) -> tuple:
                     f"variability={v.variability}, initial={v.initial})", where, comp.name, n)
             starts.append((v, _coerce(v, val, where, comp.name, n)))
     return tuple(starts)
-
-
-def gauss_seidel_order(system: System, comps: tuple[CheckedComponent, ...]) -> tuple[int, ...]:
-    """Resolution order for Gauss-Seidel.
-
-    Kahn's topological sort of the direct-feedthrough graph (edge ``a -> b``
-    for each connection from ``a`` to an input of ``b`` that some output of
-    ``b`` depends on), ties broken by declaration order.  When
-    every remaining component waits for another (an algebraic or delayed
-    loop), the loop is cut at the first declared component whose remaining
-    incoming connections all end at inputs without direct feedthrough
-    (``ModelStructure/Outputs`` dependencies); it steps first, using the
-    other components' outputs from the previous communication point.  If no
-    such component exists the first declared one is taken and a
-    :class:`SystemFileWarning` is issued.  ``experiment.order`` overrides all this.
-    """
-    names = [c.name for c in comps]
-    if system.experiment.order is not None:
-        order = list(system.experiment.order)
-        if sorted(order) != sorted(names):
-            raise SystemFileError(f"experiment.order {order} must list every component exactly once "
-                                  f"({names})", system.where)
-        return tuple(names.index(n) for n in order)
-    idx = {n: i for i, n in enumerate(names)}
-    incoming: dict[int, list[tuple[int, str]]] = {i: [] for i in range(len(comps))}
-    for c in system.connections:
-        ft = comps[idx[c.dst]].feedthrough_inputs
-        if c.src != c.dst and (ft is None or c.dst_var in ft):  # only feedthrough edges order the resolution
-            incoming[idx[c.dst]].append((idx[c.src], c.dst_var))
-    done: list[int] = []
-    while len(done) < len(comps):
-        left = [i for i in range(len(comps)) if i not in done]
-        ready = [i for i in left if all(s in done for s, _ in incoming[i])]
-        if ready:
-            done.append(ready[0])
-            continue
-        cut = None
-        for i in left:
-            ft = comps[i].feedthrough_inputs
-            if ft is not None and all(s in done or var not in ft for s, var in incoming[i]):
-                cut = i
-                break
-        if cut is None:
-            cut = left[0]
-            loop = ", ".join(names[i] for i in left)
-            msg = (f"{system.where}: Gauss-Seidel: loop through {loop} with direct feedthrough "
-                   f"(or undeclared output dependencies); cut before '{names[cut]}', which uses "
-                   f"the previous outputs of the loop. Set experiment.order to choose.")
-            warnings.warn(msg, SystemFileWarning, stacklevel=3)
-            log.debug(msg)
-        done.append(cut)
-    return tuple(done)
 
 
 def check_system(system: System) -> CheckedSystem:
@@ -277,4 +222,4 @@ def check_system(system: System) -> CheckedSystem:
         if len(set(record)) != len(record):
             raise SystemFileError("record lists a variable twice", where)
     comps_t = tuple(comps)
-    return CheckedSystem(system, comps_t, gauss_seidel_order(system, comps_t), record, unconnected)
+    return CheckedSystem(system, comps_t, record)

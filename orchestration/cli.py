@@ -76,8 +76,8 @@ def _main(argv: Sequence[str] | None) -> int:
         from .master import run
         system = _load(args.system, args.step, args.stop)
         out = Path(args.out)
-        res = run(system, algorithm=args.algorithm, out_dir=out)
-        print(f"{len(res)} rows, {len(res.dtype.names) - 1} variables -> {out / 'results.csv'}")
+        res = run(system, algorithm=args.algorithm, out_dir=out, keep_rows=False)  # rows streamed to the CSV
+        print(f"{system.experiment.n_steps + 1} rows, {len(res.dtype.names) - 1} variables -> {out / 'results.csv'}")
     elif args.command == "build":
         mod = importlib.import_module("ftcfmu.fmus.build")
         result = mod.build_all(args.out) if args.out is not None else mod.build_all()
@@ -101,10 +101,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _guarded(argv: Sequence[str] | None) -> int:
-    from .master import SimulationError
+    from .master import RunInterrupted, SimulationError
 
     try:
         return _main(argv)
+    except RunInterrupted as e:  # Ctrl-C: the CSV keeps the rows so far, the FMUs are cleaned up
+        print(f"ftcfmu: {e}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:  # outside a run (loading, checking, building): nothing to keep
+        print("ftcfmu: interrupted", file=sys.stderr)
+        return 130
     except SystemFileError as e:
         print(f"ftcfmu: error: {e}", file=sys.stderr)
         return 2

@@ -25,6 +25,7 @@ import tempfile
 from pathlib import Path
 
 from .checks import check_system
+from .schedule import gauss_seidel_order
 from .system import System, SystemFileError, as_system, split_ref
 
 __all__ = ["export_container"]
@@ -62,7 +63,7 @@ def export_container(system: System | str | Path, out_path: str | Path,
         node = AssemblyNode(out_path.name, step_size=exp.step, sequential=sequential,
                             auto_link=False, auto_input=False, auto_output=False,
                             auto_parameter=False)
-        order = chk.order  # also the initialization order (topological, same loop cut as ours)
+        order = gauss_seidel_order(chk)  # also the initialization order (topological, same loop cut as ours)
         fname = {}
         for i in order:
             c = chk.components[i]

@@ -1,79 +1,50 @@
 """Fixed-step co-simulation master for FMI 2.0 co-simulation FMUs (fmpy).
 
-Step semantics
---------------
-Communication points are ``t_k = t0 + k*h`` for ``k = 0..N`` (integer
-counter, never accumulated).  Every FMU is instantiated, ``setupExperiment``
-is called, parameters/start values are set, all FMUs enter initialization
-mode, each connection (in file order) copies its output's current value to
-its input, and all FMUs exit initialization mode.
+Pipeline: a loaded :class:`~ftcfmu.orchestration.system.System` -> :func:`check_system`
+-> :func:`~ftcfmu.orchestration.schedule.gauss_seidel_order` and
+:func:`~ftcfmu.orchestration.schedule.build_layout` -> the loop of
+:mod:`~ftcfmu.orchestration.schedule` -> a :class:`~ftcfmu.orchestration.results.Recorder`.
+The step semantics are in :mod:`~ftcfmu.orchestration.schedule`; every FMI call goes
+through :mod:`~ftcfmu.orchestration.fmi`.
 
-*Gauss-Seidel* (``"gauss-seidel"``, sampled-data semantics): at each
-communication point ``t_k`` the FMUs are visited in the order of
-:func:`~ftcfmu.orchestration.checks.gauss_seidel_order` (a topological order of the
-*direct-feedthrough* graph: a connection counts only when it ends at an input
-that some output of its FMU depends on).  Each sets its connected inputs from
-the latest values and, if it has feedthrough outputs, reads them again, so
-that an observer output ``xhat(w_k, y_k)`` and a controller output ``u_k =
-G e - K xhat_k`` are those of the same instant ``t_k``.  Inputs whose source
-comes later in the order (the loop-breaking ones, e.g. the plant's ``u``)
-are set once more; then row ``k`` is recorded and every FMU steps from
-``t_k`` with inputs that all belong to ``t_k``.  After the steps all outputs
-are read.  This is the semantics of a sampled-data control loop, and of
-:func:`ftcfmu.components.closed_loop.simulate_closed_loop`.
+Initialization: every FMU is instantiated, ``setupExperiment`` is called,
+parameters/start values are set, all FMUs enter initialization mode, each connection
+(in file order) copies its output's current value to its input, and all FMUs exit
+initialization mode.  Then there are ``N + 1`` rows ``t_k = t0 + k*h``.
 
-*Jacobi* (``"jacobi"``): at macro step ``k`` every FMU sets its inputs from
-the outputs read after the previous steps, then every FMU steps, then all
-outputs are read (no re-read after setting inputs: a feedthrough output
-lags one step).  This is libcosim's fixed-step algorithm.
-
-Recorded rows: row ``k`` (time ``t_k``).  Gauss-Seidel: the values after the
-resolution at ``t_k`` (inputs = those held over the step starting at
-``t_k``).  Jacobi: each FMU's outputs read after the ``doStep`` of step
-``k-1`` (row 0 after initialization) and, for inputs, the value held during
-the step that ended at ``t_k``.  Either way there are ``N+1`` rows.
-
-Hot path: per FMU and step exactly one ``fmi2SetReal`` (if it has connected
-inputs), one ``fmi2DoStep`` and one ``fmi2GetReal``, called on the raw ctypes
-functions with value-reference arrays built once; ``fmi2GetReal`` writes
-straight into one preallocated numpy vector.
+A run always ends clean: the unpacked FMU folders are removed, the instances freed
+(except after fmi2Fatal), and ``sys.path`` entries added during the run (pythonfmu FMUs
+add their resources folder) removed -- after success, a failure or Ctrl-C.
 
 Errors: an FMI call returning discard/error/fatal stops the run with
-:class:`SimulationError` (time, FMU, call, the FMU's log messages, and the
-rows recorded so far, which are also on disk).
+:class:`SimulationError` (time, FMU, call, the FMU's own log messages), an output that
+turns nan or inf with :class:`NonFiniteError` (FMU, variable, time), SIGINT with
+:class:`RunInterrupted`; each carries the rows recorded so far (also on disk).
 """
 
 from __future__ import annotations
 
-import ctypes
+import contextlib
 import logging
-import shutil
+import signal
+import sys
+import threading
 import time as _time
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
-from fmpy import extract
-from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
 from .checks import CheckedSystem, check_system
-from .results import CsvWriter, to_structured
-from .system import System, as_system, split_ref
+from .fmi import FmiCallError, Instance, remove_unpacked, unpack
+from .results import ArrayRecorder, CsvRecorder, Recorder, Tee, to_structured
+from .schedule import LoopStop, build_layout, first_non_finite, gauss_seidel_order, run_loop
+from .system import System
 
-__all__ = ["Master", "RunStats", "SimulationError", "run"]
+__all__ = ["CallTimer", "Master", "NonFiniteError", "RunInterrupted", "RunStats", "SimulationError", "run"]
 
 log = logging.getLogger(__name__)
-
-_STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
-_calloc = ctypes.CDLL(None).calloc
-_calloc.restype = ctypes.c_void_p
-_calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
-_free = ctypes.CDLL(None).free
-_free.argtypes = [ctypes.c_void_p]
 
 
 class SimulationError(RuntimeError):
@@ -89,89 +60,133 @@ class SimulationError(RuntimeError):
         FMI function that failed.
     messages : list of str
         The FMU's last log messages.
-    partial : numpy.ndarray
-        Structured array of the rows recorded before the failure.
+    partial : numpy.ndarray or None
+        Structured array of the rows recorded before the failure (None when the run
+        kept no rows in memory: they are in ``csv``).
     csv : Path or None
         The result file holding the same rows.
+    rows : int
+        Number of rows recorded.
     """
 
     def __init__(self, time: float, component: str, call: str, status: str,
-                 messages: Sequence[str], partial: np.ndarray | None, csv: Path | None):
+                 messages: Sequence[str], partial: np.ndarray | None, csv: Path | None, rows: int = 0):
         self.time, self.component, self.call, self.status = time, component, call, status
         self.messages = list(messages)
-        self.partial = partial
-        self.csv = csv
+        self.partial, self.csv, self.rows = partial, csv, rows
+        super().__init__(self._text())
+
+    def _text(self) -> str:
         log_text = ("; FMU log: " + " | ".join(self.messages[-10:])) if self.messages else ""
-        super().__init__(f"t={time:.9g}: FMU '{component}': {call} returned {status}{log_text}")
+        return f"t={self.time:.9g}: FMU '{self.component}': {self.call} returned {self.status}{log_text}"
+
+
+class NonFiniteError(SimulationError):
+    """A value read from an FMU is nan or inf (e.g. an unstable model); ``variable`` names it."""
+
+    def __init__(self, time: float, component: str, variable: str, value: float,
+                 partial: np.ndarray | None, csv: Path | None, rows: int):
+        self.variable, self.value = variable, value
+        super().__init__(time, component, "fmi2GetReal", f"{value!r}", [], partial, csv, rows)
+
+    def _text(self) -> str:
+        kept = f"; {self.rows} rows kept in {self.csv}" if self.csv else ""
+        return f"t={self.time:.9g}: FMU '{self.component}': {self.variable} = {self.value!r} (not finite){kept}"
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """The run was stopped by SIGINT (Ctrl-C) after the row at ``time``; rows kept as in SimulationError."""
+
+    def __init__(self, time: float, rows: int, partial: np.ndarray | None, csv: Path | None):
+        self.time, self.rows, self.partial, self.csv = time, rows, partial, csv
+        where = f" in {csv}" if csv else ""
+        super().__init__(f"interrupted at t = {time:.9g}; {rows} rows kept{where}")
 
 
 @dataclass(frozen=True)
 class RunStats:
-    """Timing of the last run (``fmu_time`` only with ``timed=True``)."""
+    """Timing of the last run (``fmu_time`` only when a :class:`CallTimer` was used)."""
 
     n_steps: int
+    rows: int
     wall: float
     fmu_time: float | None
 
-    @property
-    def per_step(self) -> float:
-        return self.wall / max(self.n_steps, 1)
+
+class CallTimer:
+    """Call hook summing the time spent inside the hot-path FMI calls (for benchmarks)."""
+
+    def __init__(self) -> None:
+        self.total = 0.0
+
+    def __call__(self, name: str, fn: Callable[..., int]) -> Callable[..., int]:
+        pc = _time.perf_counter
+
+        def timed(*args):
+            t = pc()
+            st = fn(*args)
+            self.total += pc() - t
+            return st
+        return timed
 
 
-class _Slave:
-    """One instantiated FMU with its precomputed hot-path arguments."""
+@contextlib.contextmanager
+def _sigint_flag() -> Iterator[list[bool]]:
+    """``[False]`` that SIGINT sets to True for the duration (a second SIGINT raises as usual)."""
+    flag = [False]
+    if threading.current_thread() is not threading.main_thread():
+        yield flag  # signals are only delivered to the main thread
+        return
 
-    def __init__(self, name: str, fmu: FMU2Slave):
-        self.name = name
-        self.fmu = fmu
-        self.messages: deque[str] = deque(maxlen=200)
-        self.instantiated = False
-        self.fatal = False  # returned fmi2Fatal: FMI 2.0 allows no further call, not even freeInstance
+    def handler(signum, frame):
+        flag[0] = True
+        signal.signal(signal.SIGINT, previous)
 
-        def logger(env, instance, status, category, message):
-            text = message.decode("utf-8", "replace") if message else ""
-            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-            self.messages.append(f"[{label}] {text}")
-            if status >= 1:
-                log.debug("%s: [%s] %s", name, label, text)
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(_calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(_free)
-        try:
-            from fmpy.logging import addLoggerProxy
-            addLoggerProxy(ctypes.byref(cb))  # formats the printf-style varargs natively
-        except Exception:  # pragma: no cover - logging proxy missing on this platform
-            pass
-        self._keep = (logger, cb)
-        self.callbacks = cb
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
-def _vr_array(vrs: Sequence[int]):
-    return (ctypes.c_uint * len(vrs))(*vrs)
+@contextlib.contextmanager
+def _sys_path_kept() -> Iterator[None]:
+    """Remove the ``sys.path`` entries added inside (pythonfmu FMUs add their resources folder)."""
+    before = set(sys.path)
+    try:
+        yield
+    finally:
+        sys.path[:] = [p for p in sys.path if p in before]
 
 
 class Master:
-    """Run a checked system with fmpy (see the module docstring for semantics).
+    """Run a checked system with fmpy (semantics: :mod:`ftcfmu.orchestration.schedule`).
 
     Parameters
     ----------
-    system : System or path
-        A loaded system, a ``.toml`` system file or an ``.ssp``.
+    system : System
+        A loaded system (:func:`~ftcfmu.orchestration.system.load_system` reads files).
     algorithm : {"gauss-seidel", "jacobi"}, optional
         Overrides ``system.experiment.algorithm``.
     fmu_logging : bool
-        ``loggingOn`` passed to ``fmi2Instantiate``; messages are collected
+        ``loggingOn`` passed to ``fmi2Instantiate``; messages are collected per FMU
         (not printed) and attached to :class:`SimulationError`.
+
+    Raises
+    ------
+    SystemFileError
+        The system is invalid (see :func:`~ftcfmu.orchestration.checks.check_system`).
     """
 
-    def __init__(self, system: System | str | Path, algorithm: str | None = None,
-                 fmu_logging: bool = True):
-        system = as_system(system)
+    def __init__(self, system: System, algorithm: str | None = None, fmu_logging: bool = True):
+        if not isinstance(system, System):
+            raise TypeError(f"Master takes a loaded System, not {type(system).__name__} "
+                            "(load files with ftcfmu.load_system)")
         if algorithm is not None:
             system = system.with_experiment(algorithm=algorithm)
         self.checked: CheckedSystem = check_system(system)
+        #: Gauss-Seidel resolution order (indices into ``checked.components``)
+        self.order: tuple[int, ...] = gauss_seidel_order(self.checked)
         self.system = system
         self.fmu_logging = fmu_logging
         self.stats: RunStats | None = None
@@ -182,322 +197,156 @@ class Master:
         return self.checked.record
 
     # ------------------------------------------------------------------
-    def run(self, out_csv: str | Path | None = None, flush_every: int = 100,
-            timed: bool = False) -> np.ndarray:
-        """Simulate and return a structured array (``time`` + :attr:`columns`).
+    def run(self, out_csv: str | Path | None = None, *, keep_rows: bool = True, flush_every: int = 100,
+            timed: bool = False, hook: Callable | None = None) -> np.ndarray:
+        """Simulate; return the rows kept in memory as a structured array (``time`` + :attr:`columns`).
 
         Parameters
         ----------
         out_csv : path, optional
-            CSV written incrementally (flushed every ``flush_every`` rows and on error).
+            CSV streamed during the run, ``flush_every`` rows per write.
+        keep_rows : bool
+            Keep every row in memory and return them (memory grows with the run);
+            False returns an empty array with the same fields (the rows are in ``out_csv``).
         timed : bool
-            Also measure the time spent inside the FMI calls (slower; for benchmarks).
+            Time the FMI calls of the loop (:attr:`stats` ``.fmu_time``) with a :class:`CallTimer`.
+        hook : callable, optional
+            ``hook(call_name, function) -> function`` applied once to each hot-path FMI function.
 
         Raises
         ------
         SimulationError
-            An FMU call failed; ``partial`` holds the rows recorded so far.
+            An FMU call failed, or (:class:`NonFiniteError`) a value turned nan/inf.
+        RunInterrupted
+            SIGINT during the run.
         """
-        chk = self.checked
-        exp = self.system.experiment
+        chk, exp = self.checked, self.system.experiment
         t0, h, n = exp.start, exp.step, exp.n_steps
-        unzipdirs: dict[Path, str] = {}
-        slaves: list[_Slave] = []
-        writer = CsvWriter(out_csv, chk.record, flush_every) if out_csv is not None else None
-        rows = np.zeros((n + 1, 1 + len(chk.record)))
-        done = 0  # rows complete
-        try:
-            for c in chk.components:
-                key = c.fmu.resolve()
-                if key not in unzipdirs:
-                    unzipdirs[key] = extract(str(key))
-                fmu = FMU2Slave(guid=c.md.guid, unzipDirectory=unzipdirs[key],
-                                modelIdentifier=c.md.coSimulation.modelIdentifier, instanceName=c.name)
-                slaves.append(_Slave(c.name, fmu))
-            vec, rec_idx, plan = self._layout(slaves)
-            ctx = _Context(slaves, rows, writer, chk.record)
-            ctx.time = t0
-            self._initialize(slaves, ctx, t0, exp.stop)
-            for s, (out_vr, n_out, out_ptr, *_rest) in zip(slaves, plan):
-                ctx.call(s, "fmi2GetReal", s.get_real(s.c, out_vr, n_out, out_ptr))
-            for s, (*_o, n_in, in_vr, in_ptr, in_view, src_idx) in zip(slaves, plan):
-                if n_in:
-                    np.take(vec, src_idx, out=in_view)
-            rows[0, 0] = t0
-            np.take(vec, rec_idx, out=rows[0, 1:])
-            done = 1
-            ctx.done = 1
-            start = _time.perf_counter()
-            if timed:
-                fmu_time = self._loop_timed(ctx, vec, rec_idx, plan, t0, h, n)
-            else:
-                fmu_time = None
-                self._loop(ctx, vec, rec_idx, plan, t0, h, n)
-            wall = _time.perf_counter() - start
-            done = n + 1
-            self.stats = RunStats(n, wall, fmu_time)
-            if writer:
-                writer.write_upto(rows, done, force=True)
-            for s in slaves:
-                ctx.time = t0 + n * h
-                ctx.call(s, "fmi2Terminate", s.terminate(s.c))
-        except _StepFailed as e:
-            done = e.done
-            if writer:
-                writer.write_upto(rows, done, force=True)
-            partial = to_structured(rows[:done].copy(), chk.record)
-            raise SimulationError(e.time, e.slave.name, e.call, e.status, list(e.slave.messages),
-                                  partial, Path(out_csv) if out_csv else None) from None
-        finally:
-            if writer:
-                writer.close()
-            for s in slaves:
-                if s.instantiated and not s.fatal:
-                    try:
-                        s.fmu.freeInstance()
-                    except Exception:  # pragma: no cover
-                        log.warning("freeInstance failed for %s", s.name)
-            for d in unzipdirs.values():
-                shutil.rmtree(d, ignore_errors=True)
-        return to_structured(rows, chk.record)
+        if timed and hook is None:
+            hook = CallTimer()
+        csv = Path(out_csv) if out_csv is not None else None
+        folders: dict[Path, Path] = {}
+        instances: list[Instance] = []
+        recorder: Recorder | None = None
+        layout = None
+        memory: ArrayRecorder | None = None
+        t = t0
+        with _sigint_flag() as stop, _sys_path_kept():
+            try:
+                for c in chk.components:
+                    key = c.fmu.resolve()
+                    if key not in folders:
+                        folders[key] = unpack(key)
+                    instances.append(Instance(c.name, c.md.guid, c.md.coSimulation.modelIdentifier, folders[key]))
+                self._initialize(instances, t0, exp.stop)
+                layout = build_layout(chk, instances, self.order, hook)
+                recs: list[Recorder] = []
+                if keep_rows:
+                    memory = ArrayRecorder(chk.record, layout.record_idx, n + 1)
+                    recs.append(memory)
+                if csv is not None:
+                    recs.append(CsvRecorder(csv, chk.record, layout.record_idx, flush_every))
+                recorder = (recs[0] if len(recs) == 1 else Tee(*recs) if recs
+                            else Recorder(chk.record, layout.record_idx))  # nothing kept: rows counted
+                if stop[0]:
+                    raise LoopStop(t0)
+                for inst, p in zip(instances, layout.plans):
+                    inst.check("fmi2GetReal", p.get_real(p.component, p.out_vr, p.n_out, p.out_ptr))
+                for p in layout.plans:
+                    if p.n_in:
+                        p.in_view[:] = layout.values[p.src_idx]
+                if exp.algorithm == "jacobi":
+                    recorder.record(t0, layout.values)  # row 0: the values after initialization
+                    if (bad := first_non_finite(layout.values)) is not None:
+                        raise LoopStop(t0, bad_entry=bad)
+                start = _time.perf_counter()
+                run_loop(layout, exp.algorithm, self.order, t0, h, n, recorder, stop)
+                wall = _time.perf_counter() - start
+                t = t0 + n * h
+                for inst in instances:
+                    inst.terminate()
+                recorder.close()
+                self.stats = RunStats(n, recorder.rows, wall,
+                                      hook.total if isinstance(hook, CallTimer) else None)
+            except (LoopStop, FmiCallError) as e:
+                raise self._error(e, t, recorder, memory, csv, layout) from None
+            finally:
+                if recorder is not None:
+                    recorder.close()
+                for inst in instances:
+                    inst.free()
+                remove_unpacked(list(folders.values()))
+        return memory.result() if memory is not None else to_structured(np.zeros((0, 1 + len(chk.record))),
+                                                                       chk.record)
+
+    def _error(self, e: Exception, t: float, recorder, memory, csv, layout) -> Exception:
+        if recorder is not None:
+            recorder.flush()
+        rows = recorder.rows if recorder is not None else 0
+        partial = memory.result() if memory is not None else None
+        stop = e if isinstance(e, LoopStop) else LoopStop(t, error=e)
+        if stop.error is not None:
+            inst = stop.error.instance
+            return SimulationError(stop.time, inst.name, stop.error.call, stop.error.status,
+                                   list(inst.messages), partial, csv, rows)
+        if stop.bad_entry is not None:
+            comp, var = layout.names[stop.bad_entry]
+            return NonFiniteError(stop.time, comp, var, float(layout.values[stop.bad_entry]), partial, csv, rows)
+        return RunInterrupted(stop.time, rows, partial, csv)
 
     # ------------------------------------------------------------------
-    def _initialize(self, slaves: list[_Slave], ctx: "_Context", t0: float, stop: float) -> None:
+    def _initialize(self, instances: list[Instance], t0: float, stop: float) -> None:
         chk = self.checked
-        for s, c in zip(slaves, chk.components):
-            try:
-                s.fmu.instantiate(callbacks=s.callbacks, loggingOn=self.fmu_logging)
-            except Exception as e:
-                raise _StepFailed(t0, s, "fmi2Instantiate", f"failure ({e})", 0) from None
-            s.instantiated = True
-            s.c = s.fmu.component
-            f = s.fmu._functions
-            s.set_real, s.get_real, s.do_step = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2DoStep"]
-            s.terminate = f["fmi2Terminate"]
-            ctx.guard(s, "fmi2SetupExperiment", lambda: s.fmu.setupExperiment(startTime=t0, stopTime=stop))
+        for inst, c in zip(instances, chk.components):
+            inst.instantiate(self.fmu_logging)
+            inst.setup_experiment(t0, stop)
             for v, value in c.starts:
-                setter = {"Real": s.fmu.setReal, "Integer": s.fmu.setInteger,
-                          "Enumeration": s.fmu.setInteger, "Boolean": s.fmu.setBoolean,
-                          "String": s.fmu.setString}[v.type]
-                if v.type == "String":
-                    value = value.encode("utf-8")
-                ctx.guard(s, f"fmi2Set{v.type} ({v.name})", lambda: setter([v.valueReference], [value]))
-        for s in slaves:
-            ctx.guard(s, "fmi2EnterInitializationMode", s.fmu.enterInitializationMode)
-        by_name = {s.name: (s, c) for s, c in zip(slaves, chk.components)}
+                inst.set_start(v.type, v.name, v.valueReference, value)
+        for inst in instances:
+            inst.enter_initialization_mode()
+        by_name = {c.name: (inst, c) for inst, c in zip(instances, chk.components)}
         for conn in self.system.connections:
-            (ss, sc), (ds, dc) = by_name[conn.src], by_name[conn.dst]
-            svr = sc.variables[conn.src_var].valueReference
-            dvr = dc.variables[conn.dst_var].valueReference
-            value = ctx.guard(ss, "fmi2GetReal", lambda: ss.fmu.getReal([svr]))
-            ctx.guard(ds, "fmi2SetReal", lambda: ds.fmu.setReal([dvr], value))
-        for s in slaves:
-            ctx.guard(s, "fmi2ExitInitializationMode", s.fmu.exitInitializationMode)
-
-    def _layout(self, slaves: list[_Slave]):
-        """Build the value vector ``[outputs read | inputs set]`` and per-FMU call arguments."""
-        chk = self.checked
-        conns = self.system.connections
-        connected = {(c.dst, c.dst_var) for c in conns}
-        wanted = {split_ref(r) for r in chk.record}
-        reads: list[list] = []
-        for c in chk.components:
-            names = [v.name for v in c.md.modelVariables
-                     if v.type == "Real" and (v.causality == "output" or
-                                               ((c.name, v.name) in wanted and (c.name, v.name) not in connected))]
-            reads.append(names)
-        pos: dict[tuple[str, str], int] = {}
-        k = 0
-        for c, names in zip(chk.components, reads):
-            for nm in names:
-                pos[(c.name, nm)] = k
-                k += 1
-        n_read = k
-        ins: list[list] = []
-        for c in chk.components:
-            lst = [(cn.dst_var, (cn.src, cn.src_var)) for cn in conns if cn.dst == c.name]
-            ins.append(lst)
-            for nm, _src in lst:
-                pos[(c.name, nm)] = k
-                k += 1
-        vec = np.zeros(max(k, 1))
-        base = vec.ctypes.data
-        dptr = ctypes.POINTER(ctypes.c_double)
-        plan = []
-        self._vec = vec  # keep alive: raw pointers into it are held by the plan
-        for s, c, names, lst in zip(slaves, chk.components, reads, ins):
-            o0 = pos[(c.name, names[0])] if names else 0
-            out_vr = _vr_array([c.variables[nm].valueReference for nm in names])
-            out_ptr = ctypes.cast(base + 8 * o0, dptr)
-            i0 = pos[(c.name, lst[0][0])] if lst else n_read
-            in_vr = _vr_array([c.variables[nm].valueReference for nm, _ in lst])
-            in_ptr = ctypes.cast(base + 8 * i0, dptr)
-            in_view = vec[i0:i0 + len(lst)]
-            src_idx = np.array([pos[src] for _, src in lst], dtype=np.intp)
-            plan.append((out_vr, len(names), out_ptr, len(lst), in_vr, in_ptr, in_view, src_idx))
-        rec_idx = np.array([pos[split_ref(r)] for r in chk.record], dtype=np.intp)
-        return vec, rec_idx, plan
-
-    def _loop(self, ctx, vec, rec_idx, plan, t0, h, n):
-        if self.system.experiment.algorithm != "jacobi":
-            return self._loop_gs(ctx, vec, rec_idx, plan, t0, h, n)
-        return self._loop_jacobi(ctx, vec, rec_idx, plan, t0, h, n)
-
-    def _loop_jacobi(self, ctx, vec, rec_idx, plan, t0, h, n):
-        """Jacobi: set all inputs from the last outputs, step all, read all (rows 1..n)."""
-        rows, writer, take = ctx.rows, ctx.writer, np.take
-        items = [(s.c, s.set_real, s.do_step, s.get_real, *p, s) for s, p in zip(ctx.slaves, plan)]
-        with_in = [it for it in items if it[7]]
-        fail = ctx.fail
-        rec = rows[:, 1:]
-        flush = writer.flush_every if writer is not None else 0
-        for k in range(n):
-            t = t0 + k * h
-            for c, set_real, _d, _g, _ov, _no, _op, n_in, in_vr, in_ptr, in_view, src_idx, s in with_in:
-                take(vec, src_idx, out=in_view)
-                if set_real(c, in_vr, n_in, in_ptr) > 1:
-                    fail(s, "fmi2SetReal", t, k)
-            for c, _s, do_step, _g, *_r, s in items:
-                st = do_step(c, t, h, 1)
-                if st > 1:
-                    fail(s, "fmi2DoStep", t, k, st)
-            for c, _s, _d, get_real, out_vr, n_out, out_ptr, *_r, s in items:
-                if get_real(c, out_vr, n_out, out_ptr) > 1:
-                    fail(s, "fmi2GetReal", t, k)
-            rec[k + 1] = vec[rec_idx]
-            rows[k + 1, 0] = t0 + (k + 1) * h
-            if flush and (k + 2) % flush == 0:
-                writer.write_upto(rows, k + 2)
-
-    def _loop_gs(self, ctx, vec, rec_idx, plan, t0, h, n):
-        """Gauss-Seidel with feedthrough resolution at each communication point (rows 0..n)."""
-        rows, writer, take = ctx.rows, ctx.writer, np.take
-        order = list(self.checked.order)
-        pos = {i: j for j, i in enumerate(order)}
-        chk = self.checked
-        comp_of = {c.name: i for i, c in enumerate(chk.components)}
-        items, late = [], []
-        for i in order:
-            s = ctx.slaves[i]
-            c = chk.components[i]
-            ft = c.feedthrough_inputs
-            has_ft = ft is None or bool(ft)
-            it = (s.c, s.set_real, s.do_step, s.get_real, *plan[i], s, has_ft)
-            items.append(it)
-            srcs = [comp_of[cn.src] for cn in self.system.connections if cn.dst == c.name]
-            if any(pos[j] >= pos[i] for j in srcs):
-                late.append(it)
-        fail = ctx.fail
-        rec = rows[:, 1:]
-        flush = writer.flush_every if writer is not None else 0
-        for k in range(n + 1):
-            t = t0 + k * h
-            for c, set_real, _d, get_real, out_vr, n_out, out_ptr, n_in, in_vr, in_ptr, in_view, src_idx, s, ft in items:
-                if n_in:
-                    take(vec, src_idx, out=in_view)
-                    if set_real(c, in_vr, n_in, in_ptr) > 1:
-                        fail(s, "fmi2SetReal", t, k - 1)
-                if ft and get_real(c, out_vr, n_out, out_ptr) > 1:
-                    fail(s, "fmi2GetReal", t, k - 1)
-            for c, set_real, _d, _g, _ov, _no, _op, n_in, in_vr, in_ptr, in_view, src_idx, s, _f in late:
-                take(vec, src_idx, out=in_view)
-                if set_real(c, in_vr, n_in, in_ptr) > 1:
-                    fail(s, "fmi2SetReal", t, k - 1)
-            rec[k] = vec[rec_idx]
-            rows[k, 0] = t
-            if flush and (k + 1) % flush == 0:
-                writer.write_upto(rows, k + 1)
-            if k == n:
-                break
-            for c, _s, do_step, *_r, s, _f in items:
-                st = do_step(c, t, h, 1)
-                if st > 1:
-                    fail(s, "fmi2DoStep", t, k, st)
-            for c, _s, _d, get_real, out_vr, n_out, out_ptr, *_r, s, _f in items:
-                if get_real(c, out_vr, n_out, out_ptr) > 1:
-                    fail(s, "fmi2GetReal", t, k)
-
-    def _loop_timed(self, ctx, vec, rec_idx, plan, t0, h, n) -> float:
-        """Same as :meth:`_loop`, timing every FMI call; returns the FMU time in seconds."""
-        pc = _time.perf_counter
-        total = [0.0]
-        slaves = ctx.slaves
-        saved = [(s.set_real, s.do_step, s.get_real) for s in slaves]
-
-        def timed(f):
-            def g(*a):
-                t = pc()
-                r = f(*a)
-                total[0] += pc() - t
-                return r
-            return g
-
-        for s in slaves:
-            s.set_real, s.do_step, s.get_real = timed(s.set_real), timed(s.do_step), timed(s.get_real)
-        try:
-            self._loop(ctx, vec, rec_idx, plan, t0, h, n)
-        finally:
-            for s, (a, b, c) in zip(slaves, saved):
-                s.set_real, s.do_step, s.get_real = a, b, c
-        return total[0]
+            (si, sc), (di, dc) = by_name[conn.src], by_name[conn.dst]
+            value = si.get_reals([sc.variables[conn.src_var].valueReference])
+            di.set_reals([dc.variables[conn.dst_var].valueReference], value)
+        for inst in instances:
+            inst.exit_initialization_mode()
 
 
-class _StepFailed(Exception):
-    def __init__(self, time: float, slave: _Slave, call: str, status: str, done: int):
-        self.time, self.slave, self.call, self.status, self.done = time, slave, call, status, done
-
-
-class _Context:
-    def __init__(self, slaves, rows, writer, record):
-        self.slaves, self.rows, self.writer, self.record = slaves, rows, writer, record
-        self.time = 0.0
-        self.done = 0
-
-    def fail(self, slave: _Slave, call: str, t: float, k: int, status: int | None = None):
-        label = _STATUS[status] if status is not None and 0 <= status < len(_STATUS) else "error"
-        slave.fatal = slave.fatal or status == 4
-        raise _StepFailed(t, slave, call, label.lower(), k + 1)
-
-    def call(self, slave: _Slave, call: str, status: int):
-        slave.fatal = slave.fatal or status == 4
-        if status > 1:
-            raise _StepFailed(self.time, slave, call, _STATUS[status].lower() if status < 6 else str(status),
-                              self.done)
-
-    def guard(self, slave: _Slave, call: str, fn) -> Any:
-        try:
-            return fn()
-        except FMICallException as e:
-            slave.fatal = slave.fatal or getattr(e, "status", None) == 4
-            raise _StepFailed(self.time, slave, call, str(e), self.done) from None
-
-
-def run(system: System | str | Path, algorithm: str | None = None, out_dir: str | Path | None = None,
-        *, csv_name: str = "results.csv", flush_every: int = 100, fmu_logging: bool = True) -> np.ndarray:
+def run(system: System, algorithm: str | None = None, out_dir: str | Path | None = None,
+        *, csv_name: str = "results.csv", keep_rows: bool = True, flush_every: int = 100,
+        fmu_logging: bool = True) -> np.ndarray:
     """Check and simulate a system.
 
     Parameters
     ----------
-    system : System or path
-        In-memory :class:`~ftcfmu.orchestration.system.System`, ``.toml`` system file or ``.ssp``.
+    system : System
+        A loaded system (:func:`~ftcfmu.orchestration.system.load_system` reads a
+        ``.toml`` system file or an ``.ssp``).
     algorithm : {"gauss-seidel", "jacobi"}, optional
         Overrides the system's experiment algorithm.
     out_dir : path, optional
-        If given, ``out_dir/csv_name`` is written incrementally.
+        If given, ``out_dir/csv_name`` is streamed during the run.
+    keep_rows : bool
+        Keep every row in memory and return them (default).  With False the memory
+        stays bounded whatever the run's length (the CLI does this) and an empty
+        array with the same fields is returned.
 
     Returns
     -------
     numpy.ndarray
         Structured array, field ``time`` then one ``"component.variable"`` field per
-        recorded variable, ``N+1`` rows (see module docstring for semantics).
+        recorded variable, ``N+1`` rows (see :mod:`~ftcfmu.orchestration.schedule`).
 
     Raises
     ------
     SystemFileError
         The system is invalid (raised before any FMU is instantiated).
     SimulationError
-        An FMU failed; ``.partial`` holds the rows recorded up to the failure.
+        An FMU failed or a value turned non-finite; ``.partial`` holds the rows kept.
+    RunInterrupted
+        SIGINT (Ctrl-C); the CSV keeps the rows recorded up to then.
     """
     master = Master(system, algorithm=algorithm, fmu_logging=fmu_logging)
     out_csv = Path(out_dir) / csv_name if out_dir is not None else None
-    return master.run(out_csv=out_csv, flush_every=flush_every)
+    return master.run(out_csv=out_csv, keep_rows=keep_rows, flush_every=flush_every)

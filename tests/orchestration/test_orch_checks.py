@@ -29,7 +29,7 @@ def make(tmp_path, fmus, connections, params_a="", fmu_b="ftcfix_integrator", ex
 
 def check_error(path, *fragments):
     with pytest.raises(SystemFileError) as ei:
-        Master(path)
+        Master(load_system(path))
     msg = str(ei.value)
     assert str(path.name) in msg
     for f in fragments:
@@ -104,7 +104,7 @@ def test_unit_mismatch_warns(tmp_path, fmus):
         fmu = "{fmus['ftcfix_cplant']}"
         """)
     with pytest.warns(SystemFileWarning, match=r"unit mismatch.*'p1.meas_0 -> p2.act_cmd_0': unit 'm' -> 'N'"):
-        m = Master(p)
+        m = Master(load_system(p))
     m.run()   # a warning only: the system still runs
 
 
@@ -112,7 +112,7 @@ def test_unconnected_inputs_one_warning(tmp_path, fmus):
     p = make(tmp_path, fmus, [])
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
-        Master(p)
+        Master(load_system(p))
     msgs = [str(x.message) for x in w if issubclass(x.category, SystemFileWarning)]
     assert len(msgs) == 1
     assert "2 unconnected input(s)" in msgs[0] and "b.u" in msgs[0] and "b.enable" in msgs[0]

@@ -33,7 +33,7 @@ def test_ssp_round_trip(toy_system, tmp_path):
     assert back.experiment == load_system(toy_system).experiment
     assert [str(c) for c in back.connections] == [str(c) for c in load_system(toy_system).connections]
     for alg in ("gauss-seidel", "jacobi"):
-        a, b = run(toy_system, algorithm=alg), run(ssp, algorithm=alg)
+        a, b = run(load_system(toy_system), algorithm=alg), run(load_system(ssp), algorithm=alg)
         assert a.dtype.names == b.dtype.names
         assert max_diff(a, b, a.dtype.names) <= 1e-12
 
@@ -57,24 +57,24 @@ def test_ssp_without_step_needs_override(toy_system, tmp_path):
 
 def test_libcosim_matches_jacobi(toy_system, tmp_path):
     ssp = export_ssp(toy_system, tmp_path / "toy.ssp")
-    ours = run(toy_system, algorithm="jacobi")
+    ours = run(load_system(toy_system), algorithm="jacobi")
     names = list(ours.dtype.names[1:])
     theirs = run_ssp_libcosim(ssp, stop=1.0, step=0.01, variables=names)
     assert len(theirs) == len(ours) - 1                    # no row at t0
     np.testing.assert_allclose(theirs["time"], ours["time"][1:], rtol=0, atol=1e-12)
     assert max_diff(ours[1:], theirs, names) <= 1e-9
-    gs = run(toy_system, algorithm="gauss-seidel")
+    gs = run(load_system(toy_system), algorithm="gauss-seidel")
     assert max_diff(gs[1:], theirs, names) > 1e-4          # and it is not Gauss-Seidel
 
 
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_container_matches_master(toy_system, tmp_path, algorithm):
     fmu = export_container(toy_system, tmp_path / f"toy_{algorithm}.fmu", algorithm=algorithm)
-    ours = run(toy_system, algorithm=algorithm)
+    ours = run(load_system(toy_system), algorithm=algorithm)
     names = list(ours.dtype.names[1:])
     theirs = fmpy.simulate_fmu(str(fmu), start_time=0.0, stop_time=1.0, step_size=0.01,
                                output_interval=0.01, output=names)
     assert len(theirs) == len(ours)
     assert max_diff(ours, theirs, names) <= 1e-12
-    other = run(toy_system, algorithm="jacobi" if algorithm == "gauss-seidel" else "gauss-seidel")
+    other = run(load_system(toy_system), algorithm="jacobi" if algorithm == "gauss-seidel" else "gauss-seidel")
     assert max_diff(other, theirs, names) > 1e-4

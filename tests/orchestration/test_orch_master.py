@@ -14,7 +14,7 @@ from conftest import H, toy_expected, write_system
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_ramp_into_integrator(ramp_system, algorithm):
     """No direct feedthrough anywhere: both algorithms give the same sampled-data answer."""
-    r = run(ramp_system, algorithm=algorithm)
+    r = run(load_system(ramp_system), algorithm=algorithm)
     h, n = 0.1, 10
     assert len(r) == n + 1
     assert np.array_equal(r["time"], 0.0 + np.arange(n + 1) * h)   # t_k = t0 + k*h, not accumulated
@@ -46,8 +46,8 @@ def test_jacobi_lags_gauss_seidel_by_one_step(gain_chain):
     """Through a feedthrough FMU, Gauss-Seidel sees u(t_k) = 2 t_k, Jacobi u(t_{k-1})."""
     h, n = 0.1, 10
     k = np.arange(n + 1)
-    gs = run(gain_chain, algorithm="gauss-seidel")
-    ja = run(gain_chain, algorithm="jacobi")
+    gs = run(load_system(gain_chain), algorithm="gauss-seidel")
+    ja = run(load_system(gain_chain), algorithm="jacobi")
     np.testing.assert_allclose(gs["int.y"], h * h * k * (k - 1), rtol=0, atol=1e-13)
     np.testing.assert_allclose(ja["int.y"], h * h * np.maximum(k - 1, 0) * np.maximum(k - 2, 0), rtol=0, atol=1e-13)
     np.testing.assert_allclose(ja["int.y"][1:], gs["int.y"][:-1], rtol=0, atol=1e-13)
@@ -56,8 +56,8 @@ def test_jacobi_lags_gauss_seidel_by_one_step(gain_chain):
 
 def test_gauss_seidel_resolution_order(gain_chain):
     """The gain (feedthrough on x[1]) is resolved after the ramp that feeds it."""
-    m = Master(gain_chain, algorithm="gauss-seidel")
-    names = [m.checked.components[i].name for i in m.checked.order]
+    m = Master(load_system(gain_chain), algorithm="gauss-seidel")
+    names = [m.checked.components[i].name for i in m.order]
     assert names.index("ramp") < names.index("gain")
 
 
@@ -76,8 +76,8 @@ def test_oscillator_loop(tmp_path, fmus):
         parameters = {{ k = -1.0 }}
         """)
     h, n = 0.05, 40
-    ja = run(path, algorithm="jacobi")
-    gs = run(path, algorithm="gauss-seidel")
+    ja = run(load_system(path), algorithm="jacobi")
+    gs = run(load_system(path), algorithm="gauss-seidel")
     mj = np.array([[1, h], [-h, 1]])
     xj = [np.array([1.0, 0.0])]
     for _ in range(n):
@@ -92,8 +92,8 @@ def test_oscillator_loop(tmp_path, fmus):
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_toy_closed_loop_native_plant(toy_system, algorithm):
     """Swap (a)+(b): native C plant with other variable names + plain state feedback."""
-    m = Master(toy_system, algorithm=algorithm)
-    assert [m.checked.components[i].name for i in m.checked.order] == ["plant", "ctrl"]
+    m = Master(load_system(toy_system), algorithm=algorithm)
+    assert [m.checked.components[i].name for i in m.order] == ["plant", "ctrl"]
     r = m.run()
     x = toy_expected(100, algorithm)
     np.testing.assert_allclose(r["plant.meas_0"], x[:, 0], rtol=0, atol=1e-12)
@@ -122,7 +122,7 @@ def test_with_parameters_override(ramp_system):
 
 
 def test_csv_matches_array(ramp_system, tmp_path):
-    r = run(ramp_system, out_dir=tmp_path / "out")
+    r = run(load_system(ramp_system), out_dir=tmp_path / "out")
     back = read_csv(tmp_path / "out" / "results.csv")
     assert back.dtype.names == r.dtype.names
     for n in r.dtype.names:
@@ -144,7 +144,7 @@ def test_failing_fmu_keeps_partial_results(tmp_path, fmus, mode, text, algorithm
         parameters = {{ mode = {mode}, fail_at = 0.5 }}
         """)
     with pytest.raises(SimulationError) as ei:
-        run(path, algorithm=algorithm, out_dir=tmp_path / "out")
+        run(load_system(path), algorithm=algorithm, out_dir=tmp_path / "out")
     e = ei.value
     assert e.component == "bad" and e.call == "fmi2DoStep"
     assert e.time == pytest.approx(0.5, abs=1e-12)

@@ -1,0 +1,322 @@
+"""The co-simulation schedule: Gauss-Seidel order, per-FMU call plans, and the two loops.
+
+Step semantics (communication points ``t_k = t0 + k*h``, ``k = 0..N``, from an integer
+counter):
+
+*Gauss-Seidel* (sampled-data semantics): at each ``t_k`` the FMUs are visited in
+:func:`gauss_seidel_order`; each sets its connected inputs from the latest values and,
+if it has feedthrough outputs, reads them again, so that an observer output
+``xhat(w_k, y_k)`` and a controller output ``u_k = G e - K xhat_k`` belong to the same
+instant.  Inputs whose source comes later in the order (the loop-breaking ones, e.g.
+the plant's ``u``) are set once more; then row ``k`` is recorded and every FMU steps
+from ``t_k`` with inputs that all belong to ``t_k``; then all outputs are read.
+
+*Jacobi* (libcosim's fixed-step algorithm): at step ``k`` every FMU sets its inputs
+from the outputs read after the previous step, then every FMU steps, then all outputs
+are read (a feedthrough output lags one step); row ``k + 1`` is recorded.
+
+Hot path: per FMU and step one ``fmi2SetReal`` (if it has connected inputs), one
+``fmi2DoStep`` and one ``fmi2GetReal`` on the raw functions, with value-reference
+arrays built once; ``fmi2GetReal`` writes straight into one value vector
+``[outputs read | inputs set]``, and each input block is gathered from it with one
+fancy index.  A non-zero status goes to :meth:`~ftcfmu.orchestration.fmi.Instance.check`.
+After each row the value vector is checked to be finite (one dot product; the
+offending entry is located only when it is not).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .checks import CheckedSystem
+from .fmi import CallHook, FmiCallError, Instance
+from .results import Recorder
+from .system import SystemFileError, SystemFileWarning, split_ref
+
+__all__ = ["Layout", "LoopStop", "Plan", "build_layout", "first_non_finite", "gauss_seidel_order", "run_loop"]
+
+log = logging.getLogger(__name__)
+
+
+def gauss_seidel_order(checked: CheckedSystem) -> tuple[int, ...]:
+    """Resolution order for Gauss-Seidel (indices into ``checked.components``).
+
+    Kahn's topological sort of the direct-feedthrough graph (edge ``a -> b`` for each
+    connection from ``a`` to an input of ``b`` that some output of ``b`` depends on),
+    ties broken by declaration order.  When every remaining component waits for
+    another (an algebraic or delayed loop), the loop is cut at the first declared
+    component whose remaining incoming connections all end at inputs without direct
+    feedthrough (``ModelStructure/Outputs`` dependencies); it steps first, using the
+    other components' outputs from the previous communication point.  If no such
+    component exists the first declared one is taken and a
+    :class:`~ftcfmu.orchestration.system.SystemFileWarning` is issued.
+    ``experiment.order`` overrides all this.
+
+    Raises
+    ------
+    SystemFileError
+        ``experiment.order`` does not list every component exactly once.
+    """
+    system, comps = checked.system, checked.components
+    names = [c.name for c in comps]
+    if system.experiment.order is not None:
+        order = list(system.experiment.order)
+        if sorted(order) != sorted(names):
+            raise SystemFileError(f"experiment.order {order} must list every component exactly once "
+                                  f"({names})", system.where)
+        return tuple(names.index(n) for n in order)
+    idx = {n: i for i, n in enumerate(names)}
+    incoming: dict[int, list[tuple[int, str]]] = {i: [] for i in range(len(comps))}
+    for c in system.connections:
+        ft = comps[idx[c.dst]].feedthrough_inputs
+        if c.src != c.dst and (ft is None or c.dst_var in ft):  # only feedthrough edges order the resolution
+            incoming[idx[c.dst]].append((idx[c.src], c.dst_var))
+    done: list[int] = []
+    while len(done) < len(comps):
+        left = [i for i in range(len(comps)) if i not in done]
+        ready = [i for i in left if all(s in done for s, _ in incoming[i])]
+        if ready:
+            done.append(ready[0])
+            continue
+        cut = None
+        for i in left:
+            ft = comps[i].feedthrough_inputs
+            if ft is not None and all(s in done or var not in ft for s, var in incoming[i]):
+                cut = i
+                break
+        if cut is None:
+            cut = left[0]
+            loop = ", ".join(names[i] for i in left)
+            msg = (f"{system.where}: Gauss-Seidel: loop through {loop} with direct feedthrough "
+                   f"(or undeclared output dependencies); cut before '{names[cut]}', which uses "
+                   f"the previous outputs of the loop. Set experiment.order to choose.")
+            warnings.warn(msg, SystemFileWarning, stacklevel=3)
+            log.debug(msg)
+        done.append(cut)
+    return tuple(done)
+
+
+@dataclass(frozen=True, slots=True)
+class Plan:
+    """Everything one FMU's hot-path calls need, computed once per run.
+
+    ``out_*`` describe the one ``fmi2GetReal`` (value references, count, pointer into
+    the value vector); ``in_*`` the one ``fmi2SetReal`` of its connected inputs (their
+    block ``in_view`` of the value vector is gathered from ``src_idx``).
+    """
+
+    instance: Instance
+    component: int
+    set_real: object
+    get_real: object
+    do_step: object
+    out_vr: ctypes.Array
+    n_out: int
+    out_ptr: object
+    in_vr: ctypes.Array
+    n_in: int
+    in_ptr: object
+    in_view: np.ndarray
+    src_idx: np.ndarray
+    #: some output depends directly on an input (re-read after setting inputs)
+    feedthrough: bool
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The value vector, its entry names and the per-FMU plans (in component order)."""
+
+    values: np.ndarray
+    #: ``(component, variable)`` of each entry of ``values``
+    names: tuple[tuple[str, str], ...]
+    plans: tuple[Plan, ...]
+    #: entries of ``values`` recorded, in ``checked.record`` order
+    record_idx: np.ndarray
+    #: GS: components (indices) whose inputs come from a later one in the order
+    late: tuple[int, ...]
+
+
+def _vr_array(vrs: Sequence[int]) -> ctypes.Array:
+    return (ctypes.c_uint * len(vrs))(*vrs)
+
+
+def build_layout(checked: CheckedSystem, instances: Sequence[Instance], order: Sequence[int],
+                 hook: CallHook | None = None) -> Layout:
+    """Lay out the value vector ``[outputs read | inputs set]`` and each FMU's plan.
+
+    Every Real output is read, and so is every recorded variable that is not a
+    connected input (those are recorded from the value set).
+    """
+    conns = checked.system.connections
+    connected = {(c.dst, c.dst_var) for c in conns}
+    wanted = {split_ref(r) for r in checked.record}
+    reads = [[v.name for v in c.md.modelVariables
+              if v.type == "Real" and (v.causality == "output" or
+                                        ((c.name, v.name) in wanted and (c.name, v.name) not in connected))]
+             for c in checked.components]
+    ins = [[(cn.dst_var, (cn.src, cn.src_var)) for cn in conns if cn.dst == c.name] for c in checked.components]
+    names = [(c.name, nm) for c, rd in zip(checked.components, reads) for nm in rd]
+    n_read = len(names)
+    names += [(c.name, nm) for c, lst in zip(checked.components, ins) for nm, _ in lst]
+    pos = {key: i for i, key in enumerate(names)}
+    values = np.zeros(max(len(names), 1))
+    base = values.ctypes.data
+    dptr = ctypes.POINTER(ctypes.c_double)
+    plans = []
+    for inst, c, rd, lst in zip(instances, checked.components, reads, ins):
+        o0 = pos[(c.name, rd[0])] if rd else 0
+        i0 = pos[(c.name, lst[0][0])] if lst else n_read
+        fns = inst.functions(hook)
+        ft = c.feedthrough_inputs
+        plans.append(Plan(
+            instance=inst, component=fns.component,
+            set_real=fns.set_real, get_real=fns.get_real, do_step=fns.do_step,
+            out_vr=_vr_array([c.variables[nm].valueReference for nm in rd]), n_out=len(rd),
+            out_ptr=ctypes.cast(base + 8 * o0, dptr),
+            in_vr=_vr_array([c.variables[nm].valueReference for nm, _ in lst]), n_in=len(lst),
+            in_ptr=ctypes.cast(base + 8 * i0, dptr), in_view=values[i0:i0 + len(lst)],
+            src_idx=np.array([pos[src] for _, src in lst], dtype=np.intp),
+            feedthrough=ft is None or bool(ft)))
+    rank = {i: j for j, i in enumerate(order)}
+    comp_of = {c.name: i for i, c in enumerate(checked.components)}
+    late = tuple(i for i in order
+                 if any(rank[comp_of[cn.src]] >= rank[i] for cn in conns if cn.dst == checked.components[i].name))
+    record_idx = np.array([pos[split_ref(r)] for r in checked.record], dtype=np.intp)
+    return Layout(values, tuple(names), tuple(plans), record_idx, late)
+
+
+class LoopStop(Exception):
+    """The loop stopped before the end: an FMI call failed, a value is not finite, or a stop was asked.
+
+    Attributes
+    ----------
+    time : float
+        Communication point of the step (or resolution) where it stopped.
+    error : FmiCallError or None
+        The failed call.
+    bad_entry : int or None
+        Index into the value vector of the first non-finite entry.
+    """
+
+    def __init__(self, time: float, error=None, bad_entry: int | None = None):
+        super().__init__(time)
+        self.time, self.error, self.bad_entry = time, error, bad_entry
+
+
+def first_non_finite(values: np.ndarray) -> int | None:
+    """Index of the first nan or inf entry, or None."""
+    bad = np.flatnonzero(~np.isfinite(values))
+    return int(bad[0]) if bad.size else None
+
+
+def run_loop(layout: Layout, algorithm: str, order: Sequence[int], t0: float, h: float, n: int,
+             recorder: Recorder, stop: list[bool]) -> None:
+    """Run the ``n`` macro steps, handing each row to ``recorder.record(t, values)``.
+
+    Gauss-Seidel records rows ``0..n`` (row 0 after the resolution at ``t0``), Jacobi
+    rows ``1..n`` (the caller records row 0 after initialization).
+
+    Raises
+    ------
+    LoopStop
+        An FMI call failed (``time``: the communication point of the step or resolution
+        that failed), a value turned non-finite (after its row was recorded), or
+        ``stop[0]`` became True (set by a SIGINT handler; after the current row).
+    """
+    if algorithm == "jacobi":
+        _jacobi(layout, t0, h, n, recorder, stop)
+    else:
+        _gauss_seidel(layout, order, t0, h, n, recorder, stop)
+
+
+def _gauss_seidel(layout: Layout, order, t0, h, n, recorder, stop) -> None:
+    values = layout.values
+    record = recorder.record
+    isfinite, dot = math.isfinite, np.dot
+    # bind the named fields to locals once (attribute look-ups cost more than the calls)
+    visit = [(p.component, p.set_real, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.n_in, p.in_vr, p.in_ptr,
+              p.in_view, p.src_idx, p.feedthrough, p.instance)
+             for p in (layout.plans[i] for i in order)]
+    late = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance)
+            for p in (layout.plans[i] for i in layout.late) if p.n_in]
+    step = [(p.component, p.do_step, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance)
+            for p in (layout.plans[i] for i in order)]
+    t = t0
+    try:
+        for k in range(n + 1):
+            t = t0 + k * h
+            for c, set_real, get_real, out_vr, n_out, out_ptr, n_in, in_vr, in_ptr, in_view, src, ft, inst in visit:
+                if n_in:
+                    in_view[:] = values[src]
+                    st = set_real(c, in_vr, n_in, in_ptr)
+                    if st:
+                        inst.check("fmi2SetReal", st)
+                if ft:
+                    st = get_real(c, out_vr, n_out, out_ptr)
+                    if st:
+                        inst.check("fmi2GetReal", st)
+            for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst in late:
+                in_view[:] = values[src]
+                st = set_real(c, in_vr, n_in, in_ptr)
+                if st:
+                    inst.check("fmi2SetReal", st)
+            record(t, values)
+            # values @ values is nan/inf if an entry is (or, harmlessly, if it overflows)
+            if not isfinite(dot(values, values)) and (bad := first_non_finite(values)) is not None:
+                raise LoopStop(t, bad_entry=bad)
+            if stop[0]:
+                raise LoopStop(t)
+            if k == n:
+                break
+            for c, do_step, get_real, out_vr, n_out, out_ptr, inst in step:
+                st = do_step(c, t, h, 1)
+                if st:
+                    inst.check("fmi2DoStep", st)
+            for c, do_step, get_real, out_vr, n_out, out_ptr, inst in step:
+                st = get_real(c, out_vr, n_out, out_ptr)
+                if st:
+                    inst.check("fmi2GetReal", st)
+    except FmiCallError as e:
+        raise LoopStop(t, error=e) from None
+
+
+def _jacobi(layout: Layout, t0, h, n, recorder, stop) -> None:
+    values = layout.values
+    record = recorder.record
+    isfinite, dot = math.isfinite, np.dot
+    sets = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance)
+            for p in layout.plans if p.n_in]
+    step = [(p.component, p.do_step, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance) for p in layout.plans]
+    t = t0
+    try:
+        for k in range(n):
+            t = t0 + k * h
+            for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst in sets:
+                in_view[:] = values[src]
+                st = set_real(c, in_vr, n_in, in_ptr)
+                if st:
+                    inst.check("fmi2SetReal", st)
+            for c, do_step, get_real, out_vr, n_out, out_ptr, inst in step:
+                st = do_step(c, t, h, 1)
+                if st:
+                    inst.check("fmi2DoStep", st)
+            for c, do_step, get_real, out_vr, n_out, out_ptr, inst in step:
+                st = get_real(c, out_vr, n_out, out_ptr)
+                if st:
+                    inst.check("fmi2GetReal", st)
+            t = t0 + (k + 1) * h
+            record(t, values)
+            # values @ values is nan/inf if an entry is (or, harmlessly, if it overflows)
+            if not isfinite(dot(values, values)) and (bad := first_non_finite(values)) is not None:
+                raise LoopStop(t, bad_entry=bad)
+            if stop[0]:
+                raise LoopStop(t)
+    except FmiCallError as e:  # t is still t_k, the start of the failed step
+        raise LoopStop(t, error=e) from None
