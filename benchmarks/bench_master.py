@@ -20,6 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ftcfmu.orchestration.master import Master  # noqa: E402
 from ftcfmu.orchestration.ssp import export_ssp, run_ssp_libcosim  # noqa: E402
+from ftcfmu.orchestration.system import load_system  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -32,7 +33,7 @@ def main(argv=None) -> int:
                     help="also time the paper scenario in-process on the core library (no FMI)")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
-    m = Master(args.system, algorithm=args.algorithm)
+    m = Master(load_system(args.system), algorithm=args.algorithm)
     exp = m.system.experiment
     n = exp.n_steps
     walls, fmus = [], []

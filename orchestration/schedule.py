@@ -20,8 +20,8 @@ Hot path: per FMU and step one ``fmi2SetReal`` (if it has connected inputs), one
 arrays built once; ``fmi2GetReal`` writes straight into one value vector
 ``[outputs read | inputs set]``, and each input block is gathered from it with one
 fancy index.  A non-zero status goes to :meth:`~ftcfmu.orchestration.fmi.Instance.check`.
-After each row the value vector is checked to be finite (one dot product; the
-offending entry is located only when it is not).
+After each row the value vector is checked to be finite (one dot product with
+zeros, nan iff some entry is nan or inf; the entry is located only then).
 """
 
 from __future__ import annotations
@@ -230,6 +230,8 @@ def run_loop(layout: Layout, algorithm: str, order: Sequence[int], t0: float, h:
         that failed), a value turned non-finite (after its row was recorded), or
         ``stop[0]`` became True (set by a SIGINT handler; after the current row).
     """
+    # the one FP warning of that check (inf * 0) comes with the stop it reports
+    warnings.filterwarnings("ignore", "invalid value encountered in dot", RuntimeWarning, __name__)
     if algorithm == "jacobi":
         _jacobi(layout, t0, h, n, recorder, stop)
     else:
@@ -240,6 +242,7 @@ def _gauss_seidel(layout: Layout, order, t0, h, n, recorder, stop) -> None:
     values = layout.values
     record = recorder.record
     isfinite, dot = math.isfinite, np.dot
+    zeros = np.zeros_like(values)
     # bind the named fields to locals once (attribute look-ups cost more than the calls)
     visit = [(p.component, p.set_real, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.n_in, p.in_vr, p.in_ptr,
               p.in_view, p.src_idx, p.feedthrough, p.instance)
@@ -268,9 +271,9 @@ def _gauss_seidel(layout: Layout, order, t0, h, n, recorder, stop) -> None:
                 if st:
                     inst.check("fmi2SetReal", st)
             record(t, values)
-            # values @ values is nan/inf if an entry is (or, harmlessly, if it overflows)
-            if not isfinite(dot(values, values)) and (bad := first_non_finite(values)) is not None:
-                raise LoopStop(t, bad_entry=bad)
+            # values @ 0 is 0 when every entry is finite, nan otherwise (never overflows)
+            if not isfinite(dot(values, zeros)):
+                raise LoopStop(t, bad_entry=first_non_finite(values))
             if stop[0]:
                 raise LoopStop(t)
             if k == n:
@@ -291,6 +294,7 @@ def _jacobi(layout: Layout, t0, h, n, recorder, stop) -> None:
     values = layout.values
     record = recorder.record
     isfinite, dot = math.isfinite, np.dot
+    zeros = np.zeros_like(values)
     sets = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance)
             for p in layout.plans if p.n_in]
     step = [(p.component, p.do_step, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance) for p in layout.plans]
@@ -313,9 +317,9 @@ def _jacobi(layout: Layout, t0, h, n, recorder, stop) -> None:
                     inst.check("fmi2GetReal", st)
             t = t0 + (k + 1) * h
             record(t, values)
-            # values @ values is nan/inf if an entry is (or, harmlessly, if it overflows)
-            if not isfinite(dot(values, values)) and (bad := first_non_finite(values)) is not None:
-                raise LoopStop(t, bad_entry=bad)
+            # values @ 0 is 0 when every entry is finite, nan otherwise (never overflows)
+            if not isfinite(dot(values, zeros)):
+                raise LoopStop(t, bad_entry=first_non_finite(values))
             if stop[0]:
                 raise LoopStop(t)
     except FmiCallError as e:  # t is still t_k, the start of the failed step
