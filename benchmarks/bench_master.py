@@ -2,23 +2,33 @@
 
 Prints, for a system: wall time per macro step of our master (untimed run),
 the FMUs' own time per step (every fmi2SetReal/DoStep/GetReal call timed in a
-second run), the master overhead ``wall - fmu`` and its ratio to the FMU time
-(target < 25 %), and libcosimpy's wall time per step on the exported .ssp.
+second run, through a call hook), the master overhead ``wall - fmu`` and its ratio
+to the FMU time (target < 25 %), and libcosimpy's wall time per step on the
+exported .ssp.  ``--cli`` adds the CLI path: ``ftcfmu run --system`` writing every
+recorded variable to its CSV, per step as the difference between a 35 s and a 7 s
+run (target <= 50 us), and the CSV formatting per row (ours vs ``np.savetxt``).
+``--memory`` prints the CLI's max RSS at stop 10 and stop 1000 (target: within 15 %).
 
-    python benchmarks/bench_master.py --system SYSTEM.toml [--algorithm jacobi] [--repeat 5]
+    python benchmarks/bench_master.py --system SYSTEM.toml [--algorithm jacobi] [--repeat 5] [--cli] [--memory]
 """
 from __future__ import annotations
 
 import argparse
+import io
+import os
+import subprocess
 import sys
 import tempfile
 import time
 import warnings
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ftcfmu.orchestration.master import Master  # noqa: E402
+from ftcfmu.orchestration.results import format_block  # noqa: E402
 from ftcfmu.orchestration.ssp import export_ssp, run_ssp_libcosim  # noqa: E402
 from ftcfmu.orchestration.system import load_system  # noqa: E402
 
@@ -29,6 +39,8 @@ def main(argv=None) -> int:
     ap.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"])
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--no-libcosim", action="store_true")
+    ap.add_argument("--cli", action="store_true", help="also time `ftcfmu run --system` (stop 7 and 35)")
+    ap.add_argument("--memory", action="store_true", help="also the CLI's max RSS at stop 10 and 1000")
     ap.add_argument("--core", action="store_true",
                     help="also time the paper scenario in-process on the core library (no FMI)")
     args = ap.parse_args(argv)
@@ -61,6 +73,14 @@ def main(argv=None) -> int:
         print(f"libcosimpy wall / step  : {best / n * 1e6:9.2f} us  (incl. load and per-step "
               f"last-value reads of {len(names)} variables from Python)")
         print(f"libcosimpy / our master : {best / n / wall:9.2f} x  (target >= 3)")
+    if args.cli:
+        _cli_path(args.system, m)
+    if args.memory:
+        with tempfile.TemporaryDirectory() as d:
+            rss = {stop: _cli(args.system, stop, Path(d))[1] for stop in (10, 1000)}
+        print(f"CLI max RSS, stop 10    : {rss[10] / 1024:9.1f} MB")
+        print(f"CLI max RSS, stop 1000  : {rss[1000] / 1024:9.1f} MB  ({100 * (rss[1000] / rss[10] - 1):+.1f} %, "
+              "target within 15 %)")
     if args.core:
         from ftcfmu.components.closed_loop import paper_closed_loop
 
@@ -73,6 +93,42 @@ def main(argv=None) -> int:
         print(f"core loop, no FMI / step: {core * 1e6:9.2f} us  (paper scenario; our master is "
               f"{wall / core:.2f} x that)")
     return 0
+
+
+def _cli(system: str, stop: float, out: Path) -> tuple[float, int]:
+    """Wall time and max RSS (KB) of one ``ftcfmu run --system`` child."""
+    t = time.perf_counter()
+    p = subprocess.Popen([sys.executable, "-m", "ftcfmu.orchestration.cli", "run", "--system", system,
+                          "--stop", str(stop), "--out", str(out)],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _, status, usage = os.wait4(p.pid, 0)
+    wall = time.perf_counter() - t
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise SystemExit(f"ftcfmu run --system {system} --stop {stop} failed")
+    return wall, usage.ru_maxrss
+
+
+def _cli_path(system: str, m: Master) -> None:
+    exp = m.system.experiment
+    with tempfile.TemporaryDirectory() as d:
+        short = min(_cli(system, 7, Path(d))[0] for _ in range(2))
+        long = min(_cli(system, 35, Path(d))[0] for _ in range(2))
+        rows = np.loadtxt(Path(d) / "results.csv", delimiter=",", skiprows=1, max_rows=2000)
+    per = (long - short) / round(28 / exp.step)
+    print(f"CLI, stop 7 / stop 35   : {short:9.2f} s / {long:.2f} s")
+    print(f"CLI per step (35 s - 7 s): {per * 1e6:9.2f} us  (target <= 50 us; includes the FMUs)")
+    best = {}
+    for name, fmt in (("ours", lambda b: format_block(b)),
+                      ("np.savetxt %.17g", lambda b: np.savetxt(io.BytesIO(), b, fmt="%.17g", delimiter=","))):
+        best[name] = min(_timed(fmt, rows) for _ in range(5)) / len(rows)
+    print(f"CSV formatting per row  : {best['ours'] * 1e6:9.2f} us  ({rows.shape[1]} columns; "
+          f"np.savetxt %.17g {best['np.savetxt %.17g'] * 1e6:.2f} us)")
+
+
+def _timed(f, arg) -> float:
+    t = time.perf_counter()
+    f(arg)
+    return time.perf_counter() - t
 
 
 if __name__ == "__main__":

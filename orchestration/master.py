@@ -39,7 +39,7 @@ import numpy as np
 from .checks import CheckedSystem, check_system
 from .fmi import FmiCallError, Instance, remove_unpacked, unpack
 from .results import ArrayRecorder, CsvRecorder, Recorder, Tee, to_structured
-from .schedule import LoopStop, build_layout, first_non_finite, gauss_seidel_order, run_loop
+from .schedule import LoopStop, build_layout, build_plans, first_non_finite, gauss_seidel_order, run_loop
 from .system import System
 
 __all__ = ["CallTimer", "Master", "NonFiniteError", "RunInterrupted", "RunStats", "SimulationError", "run"]
@@ -224,12 +224,17 @@ class Master:
         t0, h, n = exp.start, exp.step, exp.n_steps
         if timed and hook is None:
             hook = CallTimer()
+        layout = build_layout(chk, self.order)
+        values = np.zeros(max(len(layout.names), 1))  # the plans hold raw pointers into it
         csv = Path(out_csv) if out_csv is not None else None
+        memory = ArrayRecorder(chk.record, layout.record_idx, n + 1) if keep_rows else None
+        recs: list[Recorder] = [memory] if memory is not None else []
+        if csv is not None:  # created (truncated) before any FMU runs: never a stale file from another run
+            recs.append(CsvRecorder(csv, chk.record, layout.record_idx, flush_every))
+        recorder = (recs[0] if len(recs) == 1 else Tee(*recs) if recs
+                    else Recorder(chk.record, layout.record_idx))  # nothing kept: rows counted
         folders: dict[Path, Path] = {}
         instances: list[Instance] = []
-        recorder: Recorder | None = None
-        layout = None
-        memory: ArrayRecorder | None = None
         t = t0
         with _sigint_flag() as stop, _sys_path_kept():
             try:
@@ -239,60 +244,49 @@ class Master:
                         folders[key] = unpack(key)
                     instances.append(Instance(c.name, c.md.guid, c.md.coSimulation.modelIdentifier, folders[key]))
                 self._initialize(instances, t0, exp.stop)
-                layout = build_layout(chk, instances, self.order, hook)
-                recs: list[Recorder] = []
-                if keep_rows:
-                    memory = ArrayRecorder(chk.record, layout.record_idx, n + 1)
-                    recs.append(memory)
-                if csv is not None:
-                    recs.append(CsvRecorder(csv, chk.record, layout.record_idx, flush_every))
-                recorder = (recs[0] if len(recs) == 1 else Tee(*recs) if recs
-                            else Recorder(chk.record, layout.record_idx))  # nothing kept: rows counted
+                plans = build_plans(layout, chk, instances, values, hook)
                 if stop[0]:
                     raise LoopStop(t0)
-                for inst, p in zip(instances, layout.plans):
-                    inst.check("fmi2GetReal", p.get_real(p.component, p.out_vr, p.n_out, p.out_ptr))
-                for p in layout.plans:
+                for p in plans:
+                    p.instance.check("fmi2GetReal", p.get_real(p.component, p.out_vr, p.n_out, p.out_ptr))
+                for p in plans:
                     if p.n_in:
-                        p.in_view[:] = layout.values[p.src_idx]
+                        p.in_view[:] = values[p.src_idx]
                 if exp.algorithm == "jacobi":
-                    recorder.record(t0, layout.values)  # row 0: the values after initialization
-                    if (bad := first_non_finite(layout.values)) is not None:
+                    recorder.record(t0, values)  # row 0: the values after initialization
+                    if (bad := first_non_finite(values)) is not None:
                         raise LoopStop(t0, bad_entry=bad)
                 start = _time.perf_counter()
-                run_loop(layout, exp.algorithm, self.order, t0, h, n, recorder, stop)
+                run_loop(layout, plans, values, exp.algorithm, self.order, t0, h, n, recorder, stop)
                 wall = _time.perf_counter() - start
                 t = t0 + n * h
                 for inst in instances:
                     inst.terminate()
                 recorder.close()
-                self.stats = RunStats(n, recorder.rows, wall,
-                                      hook.total if isinstance(hook, CallTimer) else None)
+                self.stats = RunStats(n, recorder.rows, wall, hook.total if isinstance(hook, CallTimer) else None)
             except (LoopStop, FmiCallError) as e:
-                raise self._error(e, t, recorder, memory, csv, layout) from None
+                stopped = e if isinstance(e, LoopStop) else LoopStop(t, error=e)
+                raise self._error(stopped, layout, values, recorder, memory, csv) from None
             finally:
-                if recorder is not None:
-                    recorder.close()
+                recorder.close()
                 for inst in instances:
                     inst.free()
                 remove_unpacked(list(folders.values()))
         return memory.result() if memory is not None else to_structured(np.zeros((0, 1 + len(chk.record))),
                                                                        chk.record)
 
-    def _error(self, e: Exception, t: float, recorder, memory, csv, layout) -> Exception:
-        if recorder is not None:
-            recorder.flush()
-        rows = recorder.rows if recorder is not None else 0
+    @staticmethod
+    def _error(stop: LoopStop, layout, values, recorder: Recorder, memory, csv) -> Exception:
+        recorder.flush()
         partial = memory.result() if memory is not None else None
-        stop = e if isinstance(e, LoopStop) else LoopStop(t, error=e)
         if stop.error is not None:
             inst = stop.error.instance
             return SimulationError(stop.time, inst.name, stop.error.call, stop.error.status,
-                                   list(inst.messages), partial, csv, rows)
+                                   list(inst.messages), partial, csv, recorder.rows)
         if stop.bad_entry is not None:
             comp, var = layout.names[stop.bad_entry]
-            return NonFiniteError(stop.time, comp, var, float(layout.values[stop.bad_entry]), partial, csv, rows)
-        return RunInterrupted(stop.time, rows, partial, csv)
+            return NonFiniteError(stop.time, comp, var, float(values[stop.bad_entry]), partial, csv, recorder.rows)
+        return RunInterrupted(stop.time, recorder.rows, partial, csv)
 
     # ------------------------------------------------------------------
     def _initialize(self, instances: list[Instance], t0: float, stop: float) -> None:

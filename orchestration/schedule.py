@@ -31,7 +31,7 @@ import logging
 import math
 import warnings
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -40,7 +40,8 @@ from .fmi import CallHook, FmiCallError, Instance
 from .results import Recorder
 from .system import SystemFileError, SystemFileWarning, split_ref
 
-__all__ = ["Layout", "LoopStop", "Plan", "build_layout", "first_non_finite", "gauss_seidel_order", "run_loop"]
+__all__ = ["Layout", "LoopStop", "Plan", "build_layout", "build_plans", "first_non_finite", "gauss_seidel_order",
+           "run_loop"]
 
 log = logging.getLogger(__name__)
 
@@ -114,15 +115,15 @@ class Plan:
 
     instance: Instance
     component: int
-    set_real: object
-    get_real: object
-    do_step: object
+    set_real: Callable[..., int]
+    get_real: Callable[..., int]
+    do_step: Callable[..., int]
     out_vr: ctypes.Array
     n_out: int
-    out_ptr: object
+    out_ptr: ctypes._Pointer
     in_vr: ctypes.Array
     n_in: int
-    in_ptr: object
+    in_ptr: ctypes._Pointer
     in_view: np.ndarray
     src_idx: np.ndarray
     #: some output depends directly on an input (re-read after setting inputs)
@@ -131,48 +132,59 @@ class Plan:
 
 @dataclass(frozen=True)
 class Layout:
-    """The value vector, its entry names and the per-FMU plans (in component order)."""
+    """The value vector ``[outputs read | inputs set]``: what each entry is, what is recorded."""
 
-    values: np.ndarray
-    #: ``(component, variable)`` of each entry of ``values``
+    #: ``(component, variable)`` of each entry
     names: tuple[tuple[str, str], ...]
-    plans: tuple[Plan, ...]
-    #: entries of ``values`` recorded, in ``checked.record`` order
+    #: per component (declaration order): the variables read, and ``(input, source entry)`` set
+    reads: tuple[tuple[str, ...], ...]
+    inputs: tuple[tuple[tuple[str, int], ...], ...]
+    #: entries recorded, in ``checked.record`` order
     record_idx: np.ndarray
-    #: GS: components (indices) whose inputs come from a later one in the order
+    #: Gauss-Seidel: components (indices) with an input from themselves or a later one in the order
     late: tuple[int, ...]
+
+    def index(self, component: str, variable: str) -> int:
+        return self.names.index((component, variable))
+
+
+def build_layout(checked: CheckedSystem, order: Sequence[int]) -> Layout:
+    """Lay out the value vector: every Real output is read, and every recorded variable
+    that is not a connected input (a connected input is recorded from the value set)."""
+    conns = checked.system.connections
+    connected = {(c.dst, c.dst_var) for c in conns}
+    wanted = {split_ref(r) for r in checked.record}
+    reads = [tuple(v.name for v in c.md.modelVariables
+                   if v.type == "Real" and (v.causality == "output" or
+                                             ((c.name, v.name) in wanted and (c.name, v.name) not in connected)))
+             for c in checked.components]
+    ins = [[(cn.dst_var, (cn.src, cn.src_var)) for cn in conns if cn.dst == c.name] for c in checked.components]
+    names = [(c.name, nm) for c, rd in zip(checked.components, reads) for nm in rd]
+    names += [(c.name, nm) for c, lst in zip(checked.components, ins) for nm, _ in lst]
+    pos = {key: i for i, key in enumerate(names)}
+    inputs = tuple(tuple((nm, pos[src]) for nm, src in lst) for lst in ins)
+    rank = {i: j for j, i in enumerate(order)}
+    comp_of = {c.name: i for i, c in enumerate(checked.components)}
+    late = tuple(i for i in order
+                 if any(rank[comp_of[cn.src]] >= rank[i] for cn in conns if cn.dst == checked.components[i].name))
+    record_idx = np.array([pos[split_ref(r)] for r in checked.record], dtype=np.intp)
+    return Layout(tuple(names), tuple(reads), inputs, record_idx, late)
 
 
 def _vr_array(vrs: Sequence[int]) -> ctypes.Array:
     return (ctypes.c_uint * len(vrs))(*vrs)
 
 
-def build_layout(checked: CheckedSystem, instances: Sequence[Instance], order: Sequence[int],
-                 hook: CallHook | None = None) -> Layout:
-    """Lay out the value vector ``[outputs read | inputs set]`` and each FMU's plan.
-
-    Every Real output is read, and so is every recorded variable that is not a
-    connected input (those are recorded from the value set).
-    """
-    conns = checked.system.connections
-    connected = {(c.dst, c.dst_var) for c in conns}
-    wanted = {split_ref(r) for r in checked.record}
-    reads = [[v.name for v in c.md.modelVariables
-              if v.type == "Real" and (v.causality == "output" or
-                                        ((c.name, v.name) in wanted and (c.name, v.name) not in connected))]
-             for c in checked.components]
-    ins = [[(cn.dst_var, (cn.src, cn.src_var)) for cn in conns if cn.dst == c.name] for c in checked.components]
-    names = [(c.name, nm) for c, rd in zip(checked.components, reads) for nm in rd]
-    n_read = len(names)
-    names += [(c.name, nm) for c, lst in zip(checked.components, ins) for nm, _ in lst]
-    pos = {key: i for i, key in enumerate(names)}
-    values = np.zeros(max(len(names), 1))
+def build_plans(layout: Layout, checked: CheckedSystem, instances: Sequence[Instance], values: np.ndarray,
+                hook: CallHook | None = None) -> tuple[Plan, ...]:
+    """Each FMU's plan over the value vector ``values`` (kept alive by the caller: the plans point into it)."""
+    assert values.shape == (max(len(layout.names), 1),) and values.flags.c_contiguous
     base = values.ctypes.data
     dptr = ctypes.POINTER(ctypes.c_double)
     plans = []
-    for inst, c, rd, lst in zip(instances, checked.components, reads, ins):
-        o0 = pos[(c.name, rd[0])] if rd else 0
-        i0 = pos[(c.name, lst[0][0])] if lst else n_read
+    for inst, c, rd, ins in zip(instances, checked.components, layout.reads, layout.inputs):
+        o0 = layout.index(c.name, rd[0]) if rd else 0
+        i0 = layout.index(c.name, ins[0][0]) if ins else 0
         fns = inst.functions(hook)
         ft = c.feedthrough_inputs
         plans.append(Plan(
@@ -180,16 +192,11 @@ def build_layout(checked: CheckedSystem, instances: Sequence[Instance], order: S
             set_real=fns.set_real, get_real=fns.get_real, do_step=fns.do_step,
             out_vr=_vr_array([c.variables[nm].valueReference for nm in rd]), n_out=len(rd),
             out_ptr=ctypes.cast(base + 8 * o0, dptr),
-            in_vr=_vr_array([c.variables[nm].valueReference for nm, _ in lst]), n_in=len(lst),
-            in_ptr=ctypes.cast(base + 8 * i0, dptr), in_view=values[i0:i0 + len(lst)],
-            src_idx=np.array([pos[src] for _, src in lst], dtype=np.intp),
+            in_vr=_vr_array([c.variables[nm].valueReference for nm, _ in ins]), n_in=len(ins),
+            in_ptr=ctypes.cast(base + 8 * i0, dptr), in_view=values[i0:i0 + len(ins)],
+            src_idx=np.array([src for _, src in ins], dtype=np.intp),
             feedthrough=ft is None or bool(ft)))
-    rank = {i: j for j, i in enumerate(order)}
-    comp_of = {c.name: i for i, c in enumerate(checked.components)}
-    late = tuple(i for i in order
-                 if any(rank[comp_of[cn.src]] >= rank[i] for cn in conns if cn.dst == checked.components[i].name))
-    record_idx = np.array([pos[split_ref(r)] for r in checked.record], dtype=np.intp)
-    return Layout(values, tuple(names), tuple(plans), record_idx, late)
+    return tuple(plans)
 
 
 class LoopStop(Exception):
@@ -216,8 +223,8 @@ def first_non_finite(values: np.ndarray) -> int | None:
     return int(bad[0]) if bad.size else None
 
 
-def run_loop(layout: Layout, algorithm: str, order: Sequence[int], t0: float, h: float, n: int,
-             recorder: Recorder, stop: list[bool]) -> None:
+def run_loop(layout: Layout, plans: Sequence[Plan], values: np.ndarray, algorithm: str, order: Sequence[int],
+             t0: float, h: float, n: int, recorder: Recorder, stop: list[bool]) -> None:
     """Run the ``n`` macro steps, handing each row to ``recorder.record(t, values)``.
 
     Gauss-Seidel records rows ``0..n`` (row 0 after the resolution at ``t0``), Jacobi
@@ -233,24 +240,23 @@ def run_loop(layout: Layout, algorithm: str, order: Sequence[int], t0: float, h:
     # the one FP warning of that check (inf * 0) comes with the stop it reports
     warnings.filterwarnings("ignore", "invalid value encountered in dot", RuntimeWarning, __name__)
     if algorithm == "jacobi":
-        _jacobi(layout, t0, h, n, recorder, stop)
+        _jacobi(plans, values, t0, h, n, recorder, stop)
     else:
-        _gauss_seidel(layout, order, t0, h, n, recorder, stop)
+        _gauss_seidel(plans, values, order, layout.late, t0, h, n, recorder, stop)
 
 
-def _gauss_seidel(layout: Layout, order, t0, h, n, recorder, stop) -> None:
-    values = layout.values
+def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop) -> None:
     record = recorder.record
     isfinite, dot = math.isfinite, np.dot
     zeros = np.zeros_like(values)
     # bind the named fields to locals once (attribute look-ups cost more than the calls)
     visit = [(p.component, p.set_real, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.n_in, p.in_vr, p.in_ptr,
               p.in_view, p.src_idx, p.feedthrough, p.instance)
-             for p in (layout.plans[i] for i in order)]
+             for p in (plans[i] for i in order)]
     late = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance)
-            for p in (layout.plans[i] for i in layout.late) if p.n_in]
+            for p in (plans[i] for i in late) if p.n_in]
     step = [(p.component, p.do_step, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance)
-            for p in (layout.plans[i] for i in order)]
+            for p in (plans[i] for i in order)]
     t = t0
     try:
         for k in range(n + 1):
@@ -290,14 +296,13 @@ def _gauss_seidel(layout: Layout, order, t0, h, n, recorder, stop) -> None:
         raise LoopStop(t, error=e) from None
 
 
-def _jacobi(layout: Layout, t0, h, n, recorder, stop) -> None:
-    values = layout.values
+def _jacobi(plans, values, t0, h, n, recorder, stop) -> None:
     record = recorder.record
     isfinite, dot = math.isfinite, np.dot
     zeros = np.zeros_like(values)
     sets = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance)
-            for p in layout.plans if p.n_in]
-    step = [(p.component, p.do_step, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance) for p in layout.plans]
+            for p in plans if p.n_in]
+    step = [(p.component, p.do_step, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance) for p in plans]
     t = t0
     try:
         for k in range(n):

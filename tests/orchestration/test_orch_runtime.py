@@ -236,3 +236,27 @@ def test_ctrl_c_keeps_rows_and_cleans_up(toy_system, tmp_path):
     assert r["time"][-1] == pytest.approx(float(t_text), abs=1e-9)
     assert np.array_equal(r["time"], np.arange(n_rows) * H)   # whole rows, t_k = k h
     assert list(tmpdir.iterdir()) == []
+
+
+# ------------------------------------------------------------------ CSV blocks: exact floats
+@pytest.mark.parametrize("with_non_finite", [False, True])
+def test_csv_floats_round_trip_bit_exact(tmp_path, with_non_finite):
+    """Every double written reads back to the same bits (Python's float() rounds correctly)."""
+    from ftcfmu.orchestration.results import CsvRecorder
+
+    rng = np.random.default_rng(7)
+    block = rng.integers(0, 2**64, size=(400, 6), dtype=np.uint64).view(np.float64).copy()
+    block[~np.isfinite(block)] = 1.0
+    block[:12, 0] = [0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 1.7976931348623157e308,
+                     -1.7976931348623157e308, 0.1, 1 / 3, 1e16, 1e-5, 123456789012345678.0]
+    if with_non_finite:
+        block[5, 3], block[6, 4], block[7, 5] = np.nan, np.inf, -np.inf
+    rec = CsvRecorder(tmp_path / "r.csv", [f"c{j}" for j in range(5)], np.arange(1, 6), block=64)
+    for row in block:
+        rec.record(row[0], row)
+    rec.close()
+    lines = (tmp_path / "r.csv").read_text().splitlines()
+    assert lines[0] == "time,c0,c1,c2,c3,c4" and len(lines) == 401
+    back = np.array([[float(x) for x in ln.split(",")] for ln in lines[1:]])
+    assert np.array_equal(back.view(np.uint64), block.view(np.uint64))   # -0.0 and the nan bits too
+    assert np.array_equal(read_csv(tmp_path / "r.csv")["c4"], block[:, 5], equal_nan=True)
