@@ -26,6 +26,8 @@ from typing import Any
 _API: dict[str, str] = {
     "Master": "ftcfmu.orchestration.master",
     "SimulationError": "ftcfmu.orchestration.master",
+    "NonFiniteError": "ftcfmu.orchestration.master",
+    "RunInterrupted": "ftcfmu.orchestration.master",
     "run": "ftcfmu.orchestration.master",
     "System": "ftcfmu.orchestration.system",
     "Component": "ftcfmu.orchestration.system",

@@ -29,7 +29,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
-__all__ = ["STATUS", "FmiCallError", "Functions", "Instance", "unpack"]
+__all__ = ["STATUS", "CallHook", "FmiCallError", "Functions", "Instance", "remove_unpacked", "unpack"]
 
 log = logging.getLogger(__name__)
 
@@ -134,8 +134,11 @@ class Instance:
         self.instantiated = False
         self.fatal = False  # returned fmi2Fatal: FMI 2.0 allows no further call, not even freeInstance
         self._key = next(_keys)
-        self._slave = FMU2Slave(guid=guid, unzipDirectory=str(unzip_dir),
-                                modelIdentifier=model_identifier, instanceName=name)
+        try:
+            self._slave = FMU2Slave(guid=guid, unzipDirectory=str(unzip_dir),
+                                    modelIdentifier=model_identifier, instanceName=name)
+        except Exception as e:  # no binary for this platform, missing FMI function, ...
+            raise FmiCallError(self, "loading the shared library", f"failure ({e})") from None
         cb = fmi2CallbackFunctions()
         cb.logger = _dispatch
         cb.allocateMemory = _ALLOCATE

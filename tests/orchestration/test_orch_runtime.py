@@ -260,3 +260,25 @@ def test_csv_floats_round_trip_bit_exact(tmp_path, with_non_finite):
     back = np.array([[float(x) for x in ln.split(",")] for ln in lines[1:]])
     assert np.array_equal(back.view(np.uint64), block.view(np.uint64))   # -0.0 and the nan bits too
     assert np.array_equal(read_csv(tmp_path / "r.csv")["c4"], block[:, 5], equal_nan=True)
+
+
+def test_fmu_without_binary_is_a_one_line_failure(tmp_path, fmus):
+    import zipfile
+
+    bare = tmp_path / "bare.fmu"
+    with zipfile.ZipFile(fmus["ftcfix_ramp"]) as src, zipfile.ZipFile(bare, "w") as dst:
+        for item in src.infolist():
+            if not item.filename.startswith("binaries/"):
+                dst.writestr(item, src.read(item))
+    path = write_system(tmp_path, "bare.toml", f"""
+        [experiment]
+        stop = 0.1
+        step = 0.1
+        [components.ramp]
+        fmu = "{bare}"
+        """)
+    p = cli(["run", "--system", str(path), "--out", str(tmp_path / "o")], tmp_path / "tmp")
+    assert p.returncode == 1
+    line = one_line(p.stderr)
+    assert "FMU 'ramp'" in line and "shared library" in line, line
+    assert list((tmp_path / "tmp").iterdir()) == []
