@@ -61,6 +61,16 @@ def test_gauss_seidel_resolution_order(gain_chain):
     assert names.index("ramp") < names.index("gain")
 
 
+def test_explicit_order_overrides_and_is_checked(gain_chain):
+    from ftcfmu.orchestration.system import SystemFileError
+
+    base = load_system(gain_chain)          # declared: int, gain, ramp
+    m = Master(base.with_experiment(order=("ramp", "int", "gain")))
+    assert [m.checked.components[i].name for i in m.order] == ["ramp", "int", "gain"]
+    with pytest.raises(SystemFileError, match=r"chain.toml: experiment.order .* every component exactly once"):
+        Master(base.with_experiment(order=("ramp", "gain")))
+
+
 def test_oscillator_loop(tmp_path, fmus):
     """Two integrators in a loop, no feedthrough: both algorithms are explicit Euler."""
     path = write_system(tmp_path, "osc.toml", f"""
