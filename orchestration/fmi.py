@@ -49,6 +49,8 @@ _FREE = fmi2CallbackFreeMemoryTYPE(_free)
 
 #: componentEnvironment key -> message buffer of the instance it was given to
 _buffers: dict[int, deque[str]] = {}
+#: instance name -> buffer, for an FMU that does not pass componentEnvironment back
+_by_name: dict[bytes, deque[str]] = {}
 _keys = itertools.count(1)
 
 
@@ -61,6 +63,8 @@ def _dispatch(env, instance_name, status, category, message):
     text = message.decode("utf-8", "replace") if message else ""
     line = f"[{_status_name(status).upper()}] {text}".replace("\n", " ")
     buf = _buffers.get(env or 0)
+    if buf is None and instance_name:
+        buf = _by_name.get(instance_name)
     if buf is not None:
         buf.append(line)
     if status >= _WARNING or buf is None:
@@ -170,7 +174,7 @@ class Instance:
 
     # -- lifecycle ------------------------------------------------------------------
     def instantiate(self, logging_on: bool) -> None:
-        _buffers[self._key] = self.messages
+        _buffers[self._key] = _by_name[self.name.encode("utf-8")] = self.messages
         self.call("fmi2Instantiate", self._slave.instantiate, False, self._callbacks, logging_on)
         self.instantiated = True
 
@@ -221,6 +225,8 @@ class Instance:
         finally:
             self.instantiated = False
             _buffers.pop(self._key, None)
+            if _by_name.get(self.name.encode("utf-8")) is self.messages:
+                del _by_name[self.name.encode("utf-8")]
 
 
 def remove_unpacked(folders: Sequence[Path]) -> None:
