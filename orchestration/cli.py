@@ -105,9 +105,9 @@ def _guarded(argv: Sequence[str] | None) -> int:
 
     try:
         return _main(argv)
-    except RunInterrupted as e:  # Ctrl-C: the CSV keeps the rows so far, the FMUs are cleaned up
+    except RunInterrupted as e:  # Ctrl-C / SIGTERM: the CSV keeps the rows so far, the FMUs are cleaned up
         print(f"ftcfmu: {e}", file=sys.stderr)
-        return 130
+        return 128 + e.signum
     except KeyboardInterrupt:  # outside a run (loading, checking, building): nothing to keep
         print("ftcfmu: interrupted", file=sys.stderr)
         return 130

@@ -18,8 +18,8 @@ add their resources folder) removed -- after success, a failure or Ctrl-C.
 
 Errors: an FMI call returning discard/error/fatal stops the run with
 :class:`SimulationError` (time, FMU, call, the FMU's own log messages), an output that
-turns nan or inf with :class:`NonFiniteError` (FMU, variable, time), SIGINT with
-:class:`RunInterrupted`; each carries the rows recorded so far (also on disk).
+turns nan or inf with :class:`NonFiniteError` (FMU, variable, time), SIGINT or SIGTERM
+with :class:`RunInterrupted`; each carries the rows recorded so far (also on disk).
 """
 
 from __future__ import annotations
@@ -95,12 +95,17 @@ class NonFiniteError(SimulationError):
 
 
 class RunInterrupted(KeyboardInterrupt):
-    """The run was stopped by SIGINT (Ctrl-C) after the row at ``time``; rows kept as in SimulationError."""
+    """The run was stopped by SIGINT (Ctrl-C) or SIGTERM after the row at ``time``.
 
-    def __init__(self, time: float, rows: int, partial: np.ndarray | None, csv: Path | None):
-        self.time, self.rows, self.partial, self.csv = time, rows, partial, csv
+    ``signum`` is the signal; the rows are kept as in :class:`SimulationError`.
+    """
+
+    def __init__(self, time: float, rows: int, partial: np.ndarray | None, csv: Path | None,
+                 signum: int = signal.SIGINT):
+        self.time, self.rows, self.partial, self.csv, self.signum = time, rows, partial, csv, int(signum)
         where = f" in {csv}" if csv else ""
-        super().__init__(f"interrupted at t = {time:.9g}; {rows} rows kept{where}")
+        how = "" if signum == signal.SIGINT else f" ({signal.Signals(signum).name})"
+        super().__init__(f"interrupted{how} at t = {time:.9g}; {rows} rows kept{where}")
 
 
 @dataclass(frozen=True)
@@ -130,23 +135,32 @@ class CallTimer:
         return timed
 
 
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
 @contextlib.contextmanager
-def _sigint_flag() -> Iterator[list[bool]]:
-    """``[False]`` that SIGINT sets to True for the duration (a second SIGINT raises as usual)."""
-    flag = [False]
+def _stop_flag() -> Iterator[list[int]]:
+    """``[0]`` that SIGINT or SIGTERM sets to the signal number for the duration.
+
+    The loop then stops after its current row and the run cleans up; a second signal
+    gets the previous handler (Ctrl-C twice raises KeyboardInterrupt at once).
+    """
+    flag = [0]
     if threading.current_thread() is not threading.main_thread():
         yield flag  # signals are only delivered to the main thread
         return
 
     def handler(signum, frame):
-        flag[0] = True
-        signal.signal(signal.SIGINT, previous)
+        flag[0] = signum
+        for s, h in previous.items():
+            signal.signal(s, h)
 
-    previous = signal.signal(signal.SIGINT, handler)
+    previous = {s: signal.signal(s, handler) for s in _STOP_SIGNALS}
     try:
         yield flag
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for s, h in previous.items():
+            signal.signal(s, h)
 
 
 @contextlib.contextmanager
@@ -218,7 +232,7 @@ class Master:
         SimulationError
             An FMU call failed, or (:class:`NonFiniteError`) a value turned nan/inf.
         RunInterrupted
-            SIGINT during the run.
+            SIGINT or SIGTERM during the run (after the current row).
         """
         chk, exp = self.checked, self.system.experiment
         t0, h, n = exp.start, exp.step, exp.n_steps
@@ -236,7 +250,7 @@ class Master:
         folders: dict[Path, Path] = {}
         instances: list[Instance] = []
         t = t0
-        with _sigint_flag() as stop, _sys_path_kept():
+        with _stop_flag() as stop, _sys_path_kept():
             try:
                 for c in chk.components:
                     key = c.fmu.resolve()
@@ -266,7 +280,7 @@ class Master:
                 self.stats = RunStats(n, recorder.rows, wall, hook.total if isinstance(hook, CallTimer) else None)
             except (LoopStop, FmiCallError) as e:
                 stopped = e if isinstance(e, LoopStop) else LoopStop(t, error=e)
-                raise self._error(stopped, layout, values, recorder, memory, csv) from None
+                raise self._error(stopped, layout, values, recorder, memory, csv, stop[0]) from None
             finally:
                 recorder.close()
                 for inst in instances:
@@ -276,7 +290,7 @@ class Master:
                                                                        chk.record)
 
     @staticmethod
-    def _error(stop: LoopStop, layout, values, recorder: Recorder, memory, csv) -> Exception:
+    def _error(stop: LoopStop, layout, values, recorder: Recorder, memory, csv, signum: int) -> Exception:
         recorder.flush()
         partial = memory.result() if memory is not None else None
         if stop.error is not None:
@@ -286,7 +300,7 @@ class Master:
         if stop.bad_entry is not None:
             comp, var = layout.names[stop.bad_entry]
             return NonFiniteError(stop.time, comp, var, float(values[stop.bad_entry]), partial, csv, recorder.rows)
-        return RunInterrupted(stop.time, recorder.rows, partial, csv)
+        return RunInterrupted(stop.time, recorder.rows, partial, csv, signum or signal.SIGINT)
 
     # ------------------------------------------------------------------
     def _initialize(self, instances: list[Instance], t0: float, stop: float) -> None:

@@ -224,7 +224,7 @@ def first_non_finite(values: np.ndarray) -> int | None:
 
 
 def run_loop(layout: Layout, plans: Sequence[Plan], values: np.ndarray, algorithm: str, order: Sequence[int],
-             t0: float, h: float, n: int, recorder: Recorder, stop: list[bool]) -> None:
+             t0: float, h: float, n: int, recorder: Recorder, stop: list[int]) -> None:
     """Run the ``n`` macro steps, handing each row to ``recorder.record(t, values)``.
 
     Gauss-Seidel records rows ``0..n`` (row 0 after the resolution at ``t0``), Jacobi
@@ -235,7 +235,7 @@ def run_loop(layout: Layout, plans: Sequence[Plan], values: np.ndarray, algorith
     LoopStop
         An FMI call failed (``time``: the communication point of the step or resolution
         that failed), a value turned non-finite (after its row was recorded), or
-        ``stop[0]`` became True (set by a SIGINT handler; after the current row).
+        ``stop[0]`` became non-zero (set by a signal handler; after the current row).
     """
     # the one FP warning of that check (inf * 0) comes with the stop it reports
     warnings.filterwarnings("ignore", "invalid value encountered in dot", RuntimeWarning, __name__)

@@ -206,8 +206,9 @@ def test_failed_runs_leave_nothing(tmp_path, fmus, overflow_system):
 
 
 # ------------------------------------------------------------------ item 12: Ctrl-C
-def test_ctrl_c_keeps_rows_and_cleans_up(toy_system, tmp_path):
-    """SIGINT to a real ``ftcfmu run --system`` on a long run (a pythonfmu controller in the loop)."""
+@pytest.mark.parametrize("signum,status,how", [(signal.SIGINT, 130, ""), (signal.SIGTERM, 143, " (SIGTERM)")])
+def test_ctrl_c_keeps_rows_and_cleans_up(toy_system, tmp_path, signum, status, how):
+    """SIGINT (Ctrl-C) or SIGTERM to a real ``ftcfmu run --system`` on a long run (a pythonfmu controller)."""
     tmpdir = tmp_path / "tmp"
     tmpdir.mkdir()
     out = tmp_path / "o"
@@ -220,14 +221,14 @@ def test_ctrl_c_keeps_rows_and_cleans_up(toy_system, tmp_path):
         while not (csv.is_file() and csv.stat().st_size > 20_000):   # running, some blocks written
             assert child.poll() is None and time.monotonic() < deadline, child.communicate()
             time.sleep(0.05)
-        child.send_signal(signal.SIGINT)
+        child.send_signal(signum)
         _, err = child.communicate(timeout=60)
     finally:
         if child.poll() is None:
             child.kill()
-    assert child.returncode == 130, err
+    assert child.returncode == status, err
     line = one_line(err)
-    prefix = "ftcfmu: interrupted at t = "
+    prefix = f"ftcfmu: interrupted{how} at t = "
     assert line.startswith(prefix) and line.endswith(f" rows kept in {csv}"), line
     t_text, rows_text = line[len(prefix):].split("; ")
     n_rows = int(rows_text.split()[0])
