@@ -175,8 +175,8 @@ def _run(args: argparse.Namespace) -> int:
 
     system = _load(args, step=args.step, stop=args.stop, algorithm=args.algorithm)
     out = _writable_dir(Path(args.out), "--out")
-    res = run(system, out_dir=out)
-    print(f"{len(res)} rows, {len(res.dtype.names) - 1} variables -> {out / 'results.csv'}")
+    res = run(system, out_dir=out, keep_rows=False)  # rows streamed to the CSV, memory bounded
+    print(f"{system.experiment.n_steps + 1} rows, {len(res.dtype.names) - 1} variables -> {out / 'results.csv'}")
     return 0
 
 
@@ -228,10 +228,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _guarded(argv: Sequence[str] | None) -> int:
-    from .master import SimulationError
+    from .master import RunInterrupted, SimulationError
 
     try:
         return _main(argv)
+    except RunInterrupted as e:  # Ctrl-C / SIGTERM: the CSV keeps the rows so far, the FMUs are cleaned up
+        print(f"ftcfmu: {e}", file=sys.stderr)
+        return 128 + e.signum
+    except KeyboardInterrupt:  # outside a run (loading, checking, building): nothing to keep
+        print("ftcfmu: interrupted", file=sys.stderr)
+        return 130
     except (SystemFileError, ScenarioError, CliError) as e:
         print(f"ftcfmu: error: {e}", file=sys.stderr)
         return 2

@@ -26,6 +26,7 @@ from pathlib import Path
 
 from .checks import check_system
 from .formats import format_value
+from .schedule import gauss_seidel_order
 from .system import System, SystemFileError, split_ref
 
 __all__ = ["export_container"]
@@ -65,7 +66,7 @@ def export_container(system: System, out_path: str | Path,
         node = AssemblyNode(out_path.name, step_size=exp.step, sequential=sequential,
                             auto_link=False, auto_input=False, auto_output=False,
                             auto_parameter=False)
-        order = chk.order  # also the initialization order (topological, same loop cut as ours)
+        order = gauss_seidel_order(chk)  # also the initialization order (topological, same loop cut as ours)
         fname = {}
         for i in order:
             c = chk.components[i]
