@@ -15,6 +15,12 @@ Pipeline of :func:`build_fmu`
    ``unit=`` on Reals, ModelStructure Outputs with ``dependencies`` and
    InitialUnknowns, source hash in ``generationTool`` and in
    ``resources/ftcfmu_build.json``.
+   The Linux binary is replaced by the project's own FMI 2.0 wrapper
+   (``fmus/wrapper/ftcfmu_fmi2.c``, compiled once per source hash with the
+   system's C compiler, see :func:`compile_wrapper`), and
+   ``resources/ftcfmu_python.txt`` records the building environment's
+   libpython and site-packages for non-Python hosts.  Without a compiler, or
+   with ``FTCFMU_WRAPPER=stock``, pythonfmu's stock binary stays.
 4. **Validate** with ``fmpy.validation.validate_fmu``; any problem fails.
 """
 
@@ -23,9 +29,12 @@ from __future__ import annotations
 import ast
 import hashlib
 import json
+import logging
 import os
+import shutil
 import subprocess
 import sys
+import sysconfig
 import tempfile
 import time
 import xml.etree.ElementTree as ET
@@ -40,9 +49,12 @@ __all__ = [
     "build_all",
     "build_fmu",
     "is_stale",
+    "compile_wrapper",
+    "python_runtime",
     "read_build_info",
     "rewrite_imports",
     "source_hash",
+    "wrapper_mode",
 ]
 
 REPO = Path(__file__).resolve().parents[1]
@@ -62,6 +74,16 @@ FMU_SCRIPTS: tuple[str, ...] = (
 #: Name of the build-info file inside the FMU (under ``resources/``).
 BUILD_INFO = "ftcfmu_build.json"
 VENDOR_PREFIX = "ftcfmu_core_"
+#: C source of the project's FMI 2.0 wrapper library (replaces pythonfmu's binary).
+WRAPPER_SOURCE = FMUS_DIR / "wrapper" / "ftcfmu_fmi2.c"
+#: Compiler flags of the wrapper; no libpython at link time (it is dlopen'ed, see the source).
+WRAPPER_FLAGS = ("-shared", "-fPIC", "-O2", "-std=c11", "-fvisibility=hidden", "-Wall",
+                 "-Wl,-z,defs")
+WRAPPER_LIBS = ("-ldl", "-lpthread")
+#: Name of the runtime record read by the wrapper (under ``resources/``).
+PYTHON_RECORD = "ftcfmu_python.txt"
+
+log = logging.getLogger(__name__)
 
 #: Known units: name -> SI base-unit exponents (FMI 2.0 ``BaseUnit``).
 UNITS: dict[str, dict[str, int]] = {
@@ -115,11 +137,98 @@ def _core_hash(core_dir: Path) -> str:
 def source_hash(script: Path, core_package: Path = CORE_DIR) -> str:
     """SHA-256 over everything that determines the FMU built from ``script``.
 
-    Covers the vendored sources, the slave script and this build module.
+    Covers the vendored sources, the slave script, this build module, the
+    wrapper source and the requested wrapper (:func:`wrapper_mode`).
     """
     script = Path(script)
-    items = _core_items(core_package) + [("build.py", Path(__file__).resolve()), (f"script/{script.name}", script)]
+    items = _core_items(core_package) + [("build.py", Path(__file__).resolve()), (f"script/{script.name}", script),
+                                         (f"wrapper:{wrapper_mode()}", WRAPPER_SOURCE)]
     return _hash_files(items)
+
+
+# --------------------------------------------------------------------------- #
+# native wrapper
+# --------------------------------------------------------------------------- #
+def wrapper_mode() -> str:
+    """Requested Linux binary: ``"ftcfmu"`` (default) or ``"stock"`` (env ``FTCFMU_WRAPPER``)."""
+    mode = os.environ.get("FTCFMU_WRAPPER", "ftcfmu").strip().lower() or "ftcfmu"
+    if mode not in ("ftcfmu", "stock"):
+        raise FmuBuildError(f"FTCFMU_WRAPPER={mode!r}: expected 'ftcfmu' or 'stock'")
+    return mode
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("FTCFMU_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "ftcfmu")
+    return Path(base) / "wrapper"
+
+
+def compile_wrapper(cc: str | None = None) -> tuple[Path | None, str]:
+    """Compile :data:`WRAPPER_SOURCE` into a shared library, cached by content.
+
+    Parameters
+    ----------
+    cc : str, optional
+        C compiler; default ``$CC``, else ``cc``, else ``gcc``.
+
+    Returns
+    -------
+    (Path or None, str)
+        The library (None when no compiler is found or compilation fails) and
+        a one-line description (the library's hash, or why there is none).
+        The cache key is the source, the flags and the compiler's version
+        line, so a changed source or compiler recompiles.
+    """
+    if sys.platform != "linux":
+        return None, f"no ftcfmu wrapper for platform {sys.platform!r} (pythonfmu's binary kept)"
+    asked = cc or os.environ.get("CC")
+    cc_path = shutil.which(asked) if asked else (shutil.which("cc") or shutil.which("gcc"))
+    if not cc_path:
+        return None, f"no C compiler found ({asked or 'cc/gcc'}): pythonfmu's stock binary kept"
+    try:
+        version = subprocess.run([cc_path, "--version"], capture_output=True, text=True,
+                                 timeout=60).stdout.splitlines()[:1]
+    except (OSError, subprocess.SubprocessError) as exc:
+        return None, f"C compiler {cc_path} does not run ({exc}): pythonfmu's stock binary kept"
+    h = hashlib.sha256(WRAPPER_SOURCE.read_bytes())
+    h.update("\0".join([*WRAPPER_FLAGS, *WRAPPER_LIBS, *version]).encode())
+    key = h.hexdigest()[:16]
+    lib = _cache_dir() / f"ftcfmu_fmi2_{key}.so"
+    if lib.is_file():
+        return lib, f"ftcfmu wrapper {key}"
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    tmp = lib.with_suffix(f".{os.getpid()}.tmp")
+    proc = subprocess.run([cc_path, *WRAPPER_FLAGS, "-o", str(tmp), str(WRAPPER_SOURCE), *WRAPPER_LIBS],
+                          capture_output=True, text=True, timeout=300)
+    if proc.returncode != 0:
+        tmp.unlink(missing_ok=True)
+        return None, (f"{cc_path} failed to compile {WRAPPER_SOURCE.name}: pythonfmu's stock binary kept\n"
+                      + proc.stderr.strip())
+    os.replace(tmp, lib)  # atomic: concurrent builds share the cache
+    return lib, f"ftcfmu wrapper {key}"
+
+
+def python_runtime() -> dict[str, str]:
+    """The building environment's libpython and site-packages, as the wrapper reads them.
+
+    Returns
+    -------
+    dict
+        ``libpython``: absolute path of the shared libpython ("" if this
+        Python has none, e.g. a static build); ``sitepackages``:
+        ``os.pathsep``-joined site-packages directories of this environment.
+    """
+    import site
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    libpython = ""
+    for name in (sysconfig.get_config_var("INSTSONAME"), sysconfig.get_config_var("LDLIBRARY")):
+        cand = Path(libdir, name) if name and libdir else None
+        if cand and cand.suffix != ".a" and ".so" in cand.name and cand.is_file():
+            libpython = str(cand)
+            break
+    dirs = [d for d in site.getsitepackages() if Path(d).is_dir()]
+    return {"libpython": libpython, "sitepackages": os.pathsep.join(dirs)}
+
 
 
 # --------------------------------------------------------------------------- #
@@ -396,8 +505,12 @@ def _patch_xml(xml: bytes, registry: dict, *, info: dict, model_name: str | None
 
 
 def _patch_fmu(fmu: Path, registry: dict, *, info: dict, model_name: str | None,
-               dest: Path) -> None:
-    """Rewrite ``fmu`` into ``dest`` with the patched modelDescription."""
+               dest: Path, wrapper: Path | None = None) -> None:
+    """Rewrite ``fmu`` into ``dest`` with the patched modelDescription.
+
+    With ``wrapper``, every ``binaries/linux64/*.so`` is replaced by it and the
+    runtime record :data:`PYTHON_RECORD` is added.
+    """
     with zipfile.ZipFile(fmu) as zin:
         entries = [(i, zin.read(i.filename)) for i in zin.infolist()]
     md = next(data for i, data in entries if i.filename == "modelDescription.xml")
@@ -411,7 +524,13 @@ def _patch_fmu(fmu: Path, registry: dict, *, info: dict, model_name: str | None,
                 data = new_md
             elif name.startswith("binaries/") and Path(name).stem == old_id:
                 name = str(Path(name).with_name(new_id + Path(name).suffix))
+            if wrapper is not None and name.startswith("binaries/linux64/") and name.endswith(".so"):
+                data = wrapper.read_bytes()
             zout.writestr(name, data)
+        if wrapper is not None:
+            rt = python_runtime()
+            zout.writestr(f"resources/{PYTHON_RECORD}",
+                          "".join(f"{k}={v}\n" for k, v in rt.items()))
         zout.writestr(f"resources/{BUILD_INFO}", json.dumps(info, indent=2))
     os.replace(tmp, dest)
 
@@ -471,8 +590,14 @@ def build_fmu(script: Path, out_dir: Path, *, model_name: str | None = None,
                 "module": staged.stem, "vendored_package": pkg_dir.name, "model_name": name,
                 "class": res["class"]}
         dest = out_dir / f"{name}.fmu"
+        lib, why = (None, "stock binary requested (FTCFMU_WRAPPER=stock)")
+        if wrapper_mode() == "ftcfmu":
+            lib, why = compile_wrapper()
+            if lib is None:
+                log.warning("%s: %s", name, why)
+        info["wrapper"] = why.splitlines()[0] if lib is not None else "pythonfmu: " + why.splitlines()[0]
         _patch_fmu(Path(res["fmu"]), res["registry"], info=info, model_name=model_name,
-                   dest=dest)
+                   dest=dest, wrapper=lib)
     if validate:
         from fmpy.validation import validate_fmu
         problems = validate_fmu(str(dest))
@@ -511,7 +636,9 @@ def build_all(out_dir: Path = FMUS_DIR, *, scripts: Iterable[str] | None = None)
     for s in _scripts(scripts):
         t0 = time.perf_counter()
         built.append(build_fmu(s, out_dir))
-        print(f"built {built[-1]} from {s.name} in {time.perf_counter() - t0:.1f} s")
+        info = read_build_info(built[-1]) or {}
+        print(f"built {built[-1]} from {s.name} in {time.perf_counter() - t0:.1f} s "
+              f"({info.get('wrapper', '?')})")
     return built
 
 

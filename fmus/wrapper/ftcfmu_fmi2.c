@@ -1,0 +1,1031 @@
+/*
+ * ftcfmu's FMI 2.0 co-simulation wrapper for pythonfmu slaves (Linux).
+ *
+ * Hosts any pythonfmu ``Fmi2Slave`` subclass through pythonfmu's public Python
+ * slave API (constructor kwargs, setup_experiment, enter/exit_initialization_mode,
+ * do_step, get_/set_ real/integer/boolean/string, _get/_set_fmu_state,
+ * _fmu_state_to_bytes/_from_bytes, terminate, the log queue).
+ *
+ * Python start-up and shut-down
+ * -----------------------------
+ * - The library has no link-time dependency on libpython: every C-API function
+ *   is resolved with dlsym (stable-ABI functions only, prototypes below), so the
+ *   .so loads in any host, and a missing Python is reported by fmi2Instantiate
+ *   (log message + NULL) instead of an "undefined symbol" at dlopen.
+ * - If the process already has an initialized Python (fmpy, libcosimpy), it is
+ *   used as is, through PyGILState_Ensure/Release.
+ * - Otherwise the libpython recorded at build time (resources/ftcfmu_python.txt,
+ *   overridable by FTCFMU_LIBPYTHON) is dlopen'ed RTLD_NOW|RTLD_GLOBAL (numpy's
+ *   extension modules need its symbols global even when the host dlopens the FMU
+ *   RTLD_LOCAL), initialized without signal handlers, the recorded site-packages
+ *   (FTCFMU_PYTHONPATH overrides) are added with site.addsitedir, and the GIL is
+ *   released.
+ * - The interpreter is NEVER finalized, and there is no library destructor:
+ *   finalizing an interpreter that has imported numpy/scipy at process exit is
+ *   what crashed pythonfmu 0.7.0's wrapper (use-after-free in static
+ *   destruction, then extension-module teardown during Py_FinalizeEx's GC).
+ *   The process exit reclaims the memory; sys.stdout/stderr are flushed when the
+ *   last instance is freed so that nothing printed by a slave is lost.
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/types.h>
+
+/* ------------------------------------------------------------------------- */
+/* FMI 2.0 types (as in the standard's fmi2TypesPlatform.h/fmi2FunctionTypes.h) */
+typedef void *fmi2Component;
+typedef void *fmi2ComponentEnvironment;
+typedef void *fmi2FMUstate;
+typedef unsigned int fmi2ValueReference;
+typedef double fmi2Real;
+typedef int fmi2Integer;
+typedef int fmi2Boolean;
+typedef char fmi2Char;
+typedef const fmi2Char *fmi2String;
+typedef char fmi2Byte;
+typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
+typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
+typedef enum { fmi2DoStepStatus, fmi2PendingStatus, fmi2LastSuccessfulTime, fmi2Terminated } fmi2StatusKind;
+typedef void (*fmi2CallbackLogger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String,
+                                   fmi2String, ...);
+typedef struct {
+    fmi2CallbackLogger logger;
+    void *(*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void *);
+    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
+    fmi2ComponentEnvironment componentEnvironment;
+} fmi2CallbackFunctions;
+#define fmi2True 1
+#define fmi2False 0
+
+#define EXPORT __attribute__((visibility("default")))
+
+/* ------------------------------------------------------------------------- */
+/* Python stable-ABI subset, resolved at run time                              */
+typedef struct _object PyObject;
+typedef ssize_t Py_ssize_t;
+typedef int PyGILState_STATE;
+typedef struct _ts PyThreadState;
+
+#define PY_FUNCS(X) \
+    X(int, Py_IsInitialized, (void)) \
+    X(void, Py_InitializeEx, (int)) \
+    X(PyThreadState *, PyEval_SaveThread, (void)) \
+    X(PyGILState_STATE, PyGILState_Ensure, (void)) \
+    X(void, PyGILState_Release, (PyGILState_STATE)) \
+    X(void, Py_IncRef, (PyObject *)) \
+    X(void, Py_DecRef, (PyObject *)) \
+    X(PyObject *, PyImport_ImportModule, (const char *)) \
+    X(PyObject *, PyObject_GetAttrString, (PyObject *, const char *)) \
+    X(int, PyObject_SetAttrString, (PyObject *, const char *, PyObject *)) \
+    X(PyObject *, PyObject_Call, (PyObject *, PyObject *, PyObject *)) \
+    X(PyObject *, PyObject_CallObject, (PyObject *, PyObject *)) \
+    X(PyObject *, PyObject_CallFunctionObjArgs, (PyObject *, ...)) \
+    X(int, PyObject_IsTrue, (PyObject *)) \
+    X(int, PyObject_IsInstance, (PyObject *, PyObject *)) \
+    X(int, PyObject_IsSubclass, (PyObject *, PyObject *)) \
+    X(PyObject *, PyObject_Str, (PyObject *)) \
+    X(int, PyObject_RichCompareBool, (PyObject *, PyObject *, int)) \
+    X(PyObject *, PyTuple_New, (Py_ssize_t)) \
+    X(PyObject *, PyDict_New, (void)) \
+    X(int, PyDict_SetItemString, (PyObject *, const char *, PyObject *)) \
+    X(int, PyDict_Next, (PyObject *, Py_ssize_t *, PyObject **, PyObject **)) \
+    X(PyObject *, PyList_New, (Py_ssize_t)) \
+    X(Py_ssize_t, PyList_Size, (PyObject *)) \
+    X(PyObject *, PyList_GetItem, (PyObject *, Py_ssize_t)) \
+    X(int, PyList_SetItem, (PyObject *, Py_ssize_t, PyObject *)) \
+    X(int, PyList_Insert, (PyObject *, Py_ssize_t, PyObject *)) \
+    X(int, PyList_SetSlice, (PyObject *, Py_ssize_t, Py_ssize_t, PyObject *)) \
+    X(Py_ssize_t, PySequence_Size, (PyObject *)) \
+    X(PyObject *, PySequence_GetItem, (PyObject *, Py_ssize_t)) \
+    X(int, PySequence_Contains, (PyObject *, PyObject *)) \
+    X(PyObject *, PyLong_FromLong, (long)) \
+    X(PyObject *, PyLong_FromUnsignedLong, (unsigned long)) \
+    X(long, PyLong_AsLong, (PyObject *)) \
+    X(PyObject *, PyFloat_FromDouble, (double)) \
+    X(double, PyFloat_AsDouble, (PyObject *)) \
+    X(PyObject *, PyBool_FromLong, (long)) \
+    X(PyObject *, PyUnicode_FromString, (const char *)) \
+    X(PyObject *, PyUnicode_AsUTF8String, (PyObject *)) \
+    X(PyObject *, PyBytes_FromStringAndSize, (const char *, Py_ssize_t)) \
+    X(int, PyBytes_AsStringAndSize, (PyObject *, char **, Py_ssize_t *)) \
+    X(PyObject *, PySys_GetObject, (const char *)) \
+    X(PyObject *, PyErr_Occurred, (void)) \
+    X(void, PyErr_Fetch, (PyObject **, PyObject **, PyObject **)) \
+    X(void, PyErr_NormalizeException, (PyObject **, PyObject **, PyObject **)) \
+    X(void, PyErr_Clear, (void))
+
+static struct {
+#define X(ret, name, args) ret(*name) args;
+    PY_FUNCS(X)
+#undef X
+    PyObject *None;
+    PyObject *Type; /* &PyType_Type */
+} py;
+
+/* Process-wide Python state: shared by all instances of this library copy. */
+static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;
+static int g_ready = 0;        /* py table filled and an initialized interpreter exists */
+static int g_instances = 0;
+static char g_error[2048];     /* why Python could not be made available (sticky) */
+
+/* ------------------------------------------------------------------------- */
+typedef struct {
+    PyObject *obj; /* the pythonfmu state object (a dict) */
+} State;
+
+typedef struct {
+    char *name;
+    char *resources;
+    fmi2CallbackFunctions cb;
+    int logging_on;
+    char **categories;
+    size_t n_categories;
+    int visible;
+    PyObject *cls, *inst, *log_queue;
+    PyObject *m_set_real, *m_get_real, *m_do_step;
+    char **strings; /* fmi2GetString results, valid until the next call */
+    size_t n_strings;
+    double last_successful_time;
+    int terminated;
+} Comp;
+
+/* ------------------------------------------------------------------------- */
+/* logging                                                                     */
+static int category_enabled(const Comp *c, const char *category)
+{
+    if (!c->logging_on) return 0;
+    if (c->n_categories == 0) return 1;
+    for (size_t i = 0; i < c->n_categories; i++)
+        if (category && strcmp(c->categories[i], category) == 0) return 1;
+    return 0;
+}
+
+/* Errors and fatal errors are always reported; the rest only with debug logging on. */
+static void log_msg(const Comp *c, fmi2Status s, const char *category, const char *fmt, ...)
+{
+    char buf[4096];
+    va_list ap;
+    if (!c->cb.logger) return;
+    if (s < fmi2Error && !category_enabled(c, category)) return;
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof buf, fmt, ap);
+    va_end(ap);
+    /* the message goes as is, like pythonfmu's wrapper does (fmpy's logger takes it verbatim) */
+    c->cb.logger(c->cb.componentEnvironment, c->name, s, category ? category : "logAll", buf);
+}
+
+/* Forward the slave's queued LogMsg objects to the host logger (GIL held). */
+static void drain_log(Comp *c)
+{
+    Py_ssize_t n;
+    if (!c->log_queue) return;
+    n = py.PyList_Size(c->log_queue);
+    if (n <= 0) {
+        if (n < 0) py.PyErr_Clear();
+        return;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *m = py.PyList_GetItem(c->log_queue, i); /* borrowed */
+        PyObject *st = py.PyObject_GetAttrString(m, "status");
+        PyObject *cat = py.PyObject_GetAttrString(m, "category");
+        PyObject *msg = py.PyObject_GetAttrString(m, "msg");
+        PyObject *cat_s = cat && cat != py.None ? py.PyObject_Str(cat) : NULL;
+        PyObject *msg_s = msg ? py.PyObject_Str(msg) : NULL;
+        PyObject *cat_b = cat_s ? py.PyUnicode_AsUTF8String(cat_s) : NULL;
+        PyObject *msg_b = msg_s ? py.PyUnicode_AsUTF8String(msg_s) : NULL;
+        char *cat_c = NULL, *msg_c = NULL;
+        Py_ssize_t len;
+        long status = st ? py.PyLong_AsLong(st) : fmi2Error;
+        if (cat_b) py.PyBytes_AsStringAndSize(cat_b, &cat_c, &len);
+        if (msg_b) py.PyBytes_AsStringAndSize(msg_b, &msg_c, &len);
+        if (py.PyErr_Occurred()) py.PyErr_Clear();
+        if (status < fmi2OK || status > fmi2Pending) status = fmi2Error;
+        log_msg(c, (fmi2Status)status, cat_c, "%s", msg_c ? msg_c : "(unprintable log message)");
+        PyObject *objs[] = {st, cat, msg, cat_s, msg_s, cat_b, msg_b};
+        for (size_t j = 0; j < sizeof objs / sizeof objs[0]; j++)
+            if (objs[j]) py.Py_DecRef(objs[j]);
+    }
+    if (py.PyList_SetSlice(c->log_queue, 0, n, NULL) < 0) py.PyErr_Clear();
+}
+
+/* "Type: message" of the pending Python exception (cleared); GIL held. */
+static void fetch_exception(char *out, size_t size)
+{
+    PyObject *type = NULL, *value = NULL, *tb = NULL;
+    PyObject *name = NULL, *str = NULL, *nb = NULL, *sb = NULL;
+    char *n = NULL, *s = NULL;
+    Py_ssize_t len;
+    py.PyErr_Fetch(&type, &value, &tb);
+    if (!type) {
+        snprintf(out, size, "unknown error (no Python exception set)");
+        return;
+    }
+    py.PyErr_NormalizeException(&type, &value, &tb);
+    name = py.PyObject_GetAttrString(type, "__name__");
+    str = value ? py.PyObject_Str(value) : NULL;
+    nb = name ? py.PyUnicode_AsUTF8String(name) : NULL;
+    sb = str ? py.PyUnicode_AsUTF8String(str) : NULL;
+    if (nb) py.PyBytes_AsStringAndSize(nb, &n, &len);
+    if (sb) py.PyBytes_AsStringAndSize(sb, &s, &len);
+    snprintf(out, size, "%s: %s", n ? n : "exception", s ? s : "");
+    PyObject *objs[] = {type, value, tb, name, str, nb, sb};
+    for (size_t j = 0; j < sizeof objs / sizeof objs[0]; j++)
+        if (objs[j]) py.Py_DecRef(objs[j]);
+    py.PyErr_Clear();
+}
+
+/* Log the pending exception of a failed call `what`, after the slave's own messages. */
+static fmi2Status py_fail(Comp *c, const char *what)
+{
+    char exc[2048];
+    fetch_exception(exc, sizeof exc);
+    drain_log(c);
+    log_msg(c, fmi2Error, "logStatusError", "%s: Python exception in %s: %s", c->name, what, exc);
+    return fmi2Error;
+}
+
+/* ------------------------------------------------------------------------- */
+/* Python availability                                                         */
+static char *read_config(const char *resources, const char *key)
+{
+    /* resources/ftcfmu_python.txt: "key=value" lines, written by ftcfmu build */
+    char path[4096], line[8192];
+    size_t klen = strlen(key);
+    FILE *f;
+    snprintf(path, sizeof path, "%s/ftcfmu_python.txt", resources);
+    f = fopen(path, "r");
+    if (!f) return NULL;
+    while (fgets(line, sizeof line, f)) {
+        if (strncmp(line, key, klen) == 0 && line[klen] == '=') {
+            char *v = line + klen + 1;
+            v[strcspn(v, "\r\n")] = 0;
+            fclose(f);
+            return strdup(v);
+        }
+    }
+    fclose(f);
+    return NULL;
+}
+
+static int resolve(void *handle, const char *where)
+{
+#define X(ret, name, args) \
+    if (!(py.name = (ret(*) args)dlsym(handle, #name))) { \
+        snprintf(g_error, sizeof g_error, "%s lacks the Python C-API function " #name, where); \
+        return -1; \
+    }
+    PY_FUNCS(X)
+#undef X
+    py.None = (PyObject *)dlsym(handle, "_Py_NoneStruct");
+    py.Type = (PyObject *)dlsym(handle, "PyType_Type");
+    if (!py.None || !py.Type) {
+        snprintf(g_error, sizeof g_error, "%s lacks _Py_NoneStruct/PyType_Type", where);
+        return -1;
+    }
+    return 0;
+}
+
+/* Add the site directories (':'-separated) to sys.path with site.addsitedir; GIL held. */
+static int add_site_dirs(const char *dirs)
+{
+    PyObject *site = py.PyImport_ImportModule("site");
+    PyObject *add = site ? py.PyObject_GetAttrString(site, "addsitedir") : NULL;
+    int rc = add ? 0 : -1;
+    char *copy = strdup(dirs), *save = NULL;
+    for (char *d = strtok_r(copy, ":", &save); d && rc == 0; d = strtok_r(NULL, ":", &save)) {
+        PyObject *s = py.PyUnicode_FromString(d);
+        PyObject *r = s ? py.PyObject_CallFunctionObjArgs(add, s, NULL) : NULL;
+        if (!r) rc = -1;
+        if (r) py.Py_DecRef(r);
+        if (s) py.Py_DecRef(s);
+    }
+    free(copy);
+    if (add) py.Py_DecRef(add);
+    if (site) py.Py_DecRef(site);
+    return rc;
+}
+
+/* Make an initialized interpreter available (once per process and library copy).
+ * Returns 0, or -1 with g_error set. */
+static int ensure_python(const char *resources)
+{
+    int rc = 0;
+    pthread_mutex_lock(&g_lock);
+    if (g_ready) goto done;
+    if (g_error[0]) { rc = -1; goto done; } /* a failed start-up is not retried */
+
+    /* 1. a Python already in the process (the host is Python, or another FMU loaded it) */
+    void *self = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    if (self && ((int (*)(void))self)()) {
+        if (resolve(RTLD_DEFAULT, "the host process") == 0) { g_ready = 1; goto done; }
+        rc = -1;
+        goto done;
+    }
+
+    /* 2. load and start the Python recorded at build time */
+    char *lib = getenv("FTCFMU_LIBPYTHON") ? strdup(getenv("FTCFMU_LIBPYTHON"))
+                                            : read_config(resources, "libpython");
+    char *sites = getenv("FTCFMU_PYTHONPATH") ? strdup(getenv("FTCFMU_PYTHONPATH"))
+                                               : read_config(resources, "sitepackages");
+    if (!lib || !*lib) {
+        snprintf(g_error, sizeof g_error,
+                 "no Python runtime: the host has no Python loaded and the FMU records no libpython "
+                 "(resources/ftcfmu_python.txt); set FTCFMU_LIBPYTHON to a libpython3.x.so of a Python "
+                 "with numpy and scipy, and FTCFMU_PYTHONPATH to its site-packages");
+        rc = -1;
+    } else {
+        void *h = dlopen(lib, RTLD_NOW | RTLD_GLOBAL);
+        if (!h) {
+            snprintf(g_error, sizeof g_error,
+                     "cannot load the Python runtime %s (%s); set FTCFMU_LIBPYTHON to the "
+                     "libpython3.x.so of a Python with numpy and scipy installed, and "
+                     "FTCFMU_PYTHONPATH to its site-packages", lib, dlerror());
+            rc = -1;
+        } else if (resolve(h, lib) != 0) {
+            rc = -1;
+        } else {
+            if (!py.Py_IsInitialized()) {
+                py.Py_InitializeEx(0); /* 0: leave the host's signal handlers alone */
+                if (sites && *sites && add_site_dirs(sites) != 0) {
+                    char exc[1024];
+                    fetch_exception(exc, sizeof exc);
+                    fprintf(stderr, "ftcfmu wrapper: adding site-packages %s failed: %s\n", sites, exc);
+                }
+                py.PyEval_SaveThread(); /* release the GIL; calls use PyGILState_Ensure */
+            }
+            g_ready = 1;
+        }
+    }
+    free(lib);
+    free(sites);
+done:
+    pthread_mutex_unlock(&g_lock);
+    return rc;
+}
+
+/* ------------------------------------------------------------------------- */
+/* instance                                                                    */
+static void clear_strings(Comp *c)
+{
+    for (size_t i = 0; i < c->n_strings; i++) free(c->strings[i]);
+    free(c->strings);
+    c->strings = NULL;
+    c->n_strings = 0;
+}
+
+static void drop_instance(Comp *c)
+{
+    PyObject **objs[] = {&c->inst, &c->log_queue, &c->m_set_real, &c->m_get_real, &c->m_do_step};
+    for (size_t j = 0; j < sizeof objs / sizeof objs[0]; j++)
+        if (*objs[j]) { py.Py_DecRef(*objs[j]); *objs[j] = NULL; }
+}
+
+/* The most derived Fmi2Slave subclass defined in module `modname` (new ref) or NULL. */
+static PyObject *find_class(Comp *c, const char *modname)
+{
+    PyObject *mod = py.PyImport_ImportModule(modname), *base = NULL, *fmi2 = NULL, *dict = NULL;
+    PyObject *name = NULL, *best = NULL;
+    Py_ssize_t best_depth = -1, pos = 0;
+    PyObject *key, *val;
+    if (!mod) return NULL;
+    fmi2 = py.PyImport_ImportModule("pythonfmu.fmi2slave");
+    base = fmi2 ? py.PyObject_GetAttrString(fmi2, "Fmi2Slave") : NULL;
+    dict = base ? py.PyObject_GetAttrString(mod, "__dict__") : NULL;
+    name = dict ? py.PyUnicode_FromString(modname) : NULL;
+    while (name && py.PyDict_Next(dict, &pos, &key, &val)) {
+        if (py.PyObject_IsInstance(val, py.Type) != 1 || val == base) continue;
+        if (py.PyObject_IsSubclass(val, base) != 1) continue;
+        PyObject *m = py.PyObject_GetAttrString(val, "__module__");
+        int here = m && py.PyObject_RichCompareBool(m, name, 2 /* Py_EQ */) == 1;
+        if (m) py.Py_DecRef(m);
+        PyObject *mro = here ? py.PyObject_GetAttrString(val, "__mro__") : NULL;
+        Py_ssize_t depth = mro ? py.PySequence_Size(mro) : -1;
+        if (mro) py.Py_DecRef(mro);
+        if (py.PyErr_Occurred()) py.PyErr_Clear();
+        if (depth > best_depth) { best_depth = depth; best = val; }
+    }
+    if (best) py.Py_IncRef(best);
+    else if (name && !py.PyErr_Occurred())
+        log_msg(c, fmi2Error, "logStatusError", "%s: module %s defines no pythonfmu Fmi2Slave subclass",
+                c->name, modname);
+    PyObject *objs[] = {mod, fmi2, base, dict, name};
+    for (size_t j = 0; j < sizeof objs / sizeof objs[0]; j++)
+        if (objs[j]) py.Py_DecRef(objs[j]);
+    return best;
+}
+
+/* (Re)create the Python slave object; GIL held. 0 or -1 (exception pending). */
+static int make_instance(Comp *c)
+{
+    PyObject *args = py.PyTuple_New(0), *kw = py.PyDict_New();
+    PyObject *v = NULL;
+    int rc = -1;
+    drop_instance(c);
+    if (!args || !kw) goto out;
+    if (!(v = py.PyUnicode_FromString(c->name)) || py.PyDict_SetItemString(kw, "instance_name", v)) goto out;
+    py.Py_DecRef(v);
+    if (!(v = py.PyUnicode_FromString(c->resources)) || py.PyDict_SetItemString(kw, "resources", v)) goto out;
+    py.Py_DecRef(v);
+    /* pythonfmu's wrapper passes an opaque logger pointer; the Python side does not use it */
+    if (!(v = py.PyLong_FromUnsignedLong((unsigned long)(size_t)c)) || py.PyDict_SetItemString(kw, "logger", v)) goto out;
+    py.Py_DecRef(v);
+    if (!(v = py.PyBool_FromLong(c->visible)) || py.PyDict_SetItemString(kw, "visible", v)) goto out;
+    py.Py_DecRef(v);
+    v = NULL;
+    if (!(c->inst = py.PyObject_Call(c->cls, args, kw))) goto out;
+    PyObject *getq = py.PyObject_GetAttrString(c->inst, "_get_log_queue");
+    c->log_queue = getq ? py.PyObject_CallObject(getq, NULL) : NULL;
+    if (getq) py.Py_DecRef(getq);
+    if (!c->log_queue) goto out;
+    /* bound methods of the hot path, looked up once */
+    if (!(c->m_set_real = py.PyObject_GetAttrString(c->inst, "set_real"))) goto out;
+    if (!(c->m_get_real = py.PyObject_GetAttrString(c->inst, "get_real"))) goto out;
+    if (!(c->m_do_step = py.PyObject_GetAttrString(c->inst, "do_step"))) goto out;
+    rc = 0;
+out:
+    if (v) py.Py_DecRef(v);
+    if (args) py.Py_DecRef(args);
+    if (kw) py.Py_DecRef(kw);
+    return rc;
+}
+
+static char *uri_to_path(const char *uri)
+{
+    const char *p = uri ? uri : "";
+    if (strncmp(p, "file://", 7) == 0) p += 7;
+    else if (strncmp(p, "file:", 5) == 0) p += 5;
+    if (strncmp(p, "localhost/", 10) == 0) p += 9;
+    char *out = malloc(strlen(p) + 1), *o = out;
+    for (; *p; p++) {
+        unsigned int ch;
+        if (*p == '%' && p[1] && p[2] && sscanf(p + 1, "%2x", &ch) == 1) { *o++ = (char)ch; p += 2; }
+        else *o++ = *p;
+    }
+    *o = 0;
+    size_t n = strlen(out);
+    while (n > 1 && out[n - 1] == '/') out[--n] = 0;
+    return out;
+}
+
+static void free_comp(Comp *c)
+{
+    for (size_t i = 0; i < c->n_categories; i++) free(c->categories[i]);
+    free(c->categories);
+    clear_strings(c);
+    free(c->name);
+    free(c->resources);
+    free(c);
+}
+
+EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
+EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
+
+EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                                     fmi2String fmuResourceLocation,
+                                     const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                                     fmi2Boolean loggingOn)
+{
+    (void)fmuGUID;
+    Comp *c = calloc(1, sizeof *c);
+    c->name = strdup(instanceName ? instanceName : "");
+    c->resources = uri_to_path(fmuResourceLocation);
+    if (functions) c->cb = *functions;
+    c->logging_on = loggingOn;
+    c->visible = visible;
+    c->last_successful_time = 0.0;
+    if (fmuType != fmi2CoSimulation) {
+        log_msg(c, fmi2Error, "logStatusError", "%s: this FMU supports co-simulation only", c->name);
+        free_comp(c);
+        return NULL;
+    }
+    if (ensure_python(c->resources) != 0) {
+        log_msg(c, fmi2Fatal, "logStatusFatal", "%s: ftcfmu wrapper: %s", c->name, g_error);
+        free_comp(c);
+        return NULL;
+    }
+    PyGILState_STATE g = py.PyGILState_Ensure();
+    int ok = 0;
+    /* the slave module and its vendored packages live in resources/ */
+    PyObject *path = py.PySys_GetObject("path"); /* borrowed */
+    PyObject *res = py.PyUnicode_FromString(c->resources);
+    if (path && res && py.PySequence_Contains(path, res) == 0) py.PyList_Insert(path, 0, res);
+    if (res) py.Py_DecRef(res);
+    if (py.PyErr_Occurred()) py.PyErr_Clear();
+    char *modname = NULL;
+    {
+        char fn[4096], line[1024];
+        snprintf(fn, sizeof fn, "%s/slavemodule.txt", c->resources);
+        FILE *f = fopen(fn, "r");
+        if (f && fgets(line, sizeof line, f)) {
+            line[strcspn(line, "\r\n")] = 0;
+            modname = strdup(line);
+        }
+        if (f) fclose(f);
+    }
+    if (!modname) {
+        log_msg(c, fmi2Fatal, "logStatusFatal", "%s: cannot read %s/slavemodule.txt", c->name, c->resources);
+    } else if (!(c->cls = find_class(c, modname))) {
+        if (py.PyErr_Occurred()) {
+            char exc[2048];
+            fetch_exception(exc, sizeof exc);
+            log_msg(c, fmi2Fatal, "logStatusFatal",
+                    "%s: cannot import the slave module %s: %s (the Python in use must have the FMU's "
+                    "requirements, e.g. numpy and scipy; FTCFMU_PYTHONPATH adds site-packages)",
+                    c->name, modname, exc);
+        }
+    } else if (make_instance(c) != 0) {
+        py_fail(c, "the slave constructor");
+    } else {
+        ok = 1;
+    }
+    free(modname);
+    if (ok) {
+        drain_log(c);
+        pthread_mutex_lock(&g_lock);
+        g_instances++;
+        pthread_mutex_unlock(&g_lock);
+    } else {
+        drop_instance(c);
+        if (c->cls) py.Py_DecRef(c->cls);
+    }
+    py.PyGILState_Release(g);
+    if (!ok) { free_comp(c); return NULL; }
+    return c;
+}
+
+EXPORT void fmi2FreeInstance(fmi2Component comp)
+{
+    Comp *c = comp;
+    if (!c) return;
+    PyGILState_STATE g = py.PyGILState_Ensure();
+    drain_log(c);
+    drop_instance(c);
+    py.Py_DecRef(c->cls);
+    pthread_mutex_lock(&g_lock);
+    int last = --g_instances == 0;
+    pthread_mutex_unlock(&g_lock);
+    if (last) {
+        /* the interpreter is never finalized: flush what slaves printed now */
+        const char *names[] = {"stdout", "stderr"};
+        for (int i = 0; i < 2; i++) {
+            PyObject *s = py.PySys_GetObject(names[i]); /* borrowed */
+            PyObject *fl = s && s != py.None ? py.PyObject_GetAttrString(s, "flush") : NULL;
+            PyObject *r = fl ? py.PyObject_CallObject(fl, NULL) : NULL;
+            if (r) py.Py_DecRef(r);
+            if (fl) py.Py_DecRef(fl);
+        }
+        if (py.PyErr_Occurred()) py.PyErr_Clear();
+    }
+    py.PyGILState_Release(g);
+    free_comp(c);
+}
+
+EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t nCategories,
+                                      const fmi2String categories[])
+{
+    Comp *c = comp;
+    for (size_t i = 0; i < c->n_categories; i++) free(c->categories[i]);
+    free(c->categories);
+    c->categories = NULL;
+    c->n_categories = 0;
+    c->logging_on = loggingOn;
+    if (nCategories > 0 && categories) {
+        c->categories = calloc(nCategories, sizeof *c->categories);
+        for (size_t i = 0; i < nCategories; i++)
+            if (categories[i]) c->categories[c->n_categories++] = strdup(categories[i]);
+    }
+    return fmi2OK;
+}
+
+/* Call a method by name with the given new-reference arguments (stolen); GIL held. */
+static fmi2Status call_method(Comp *c, const char *method, PyObject *a, PyObject *b, PyObject *d,
+                              PyObject **result)
+{
+    PyObject *m = py.PyObject_GetAttrString(c->inst, method);
+    PyObject *r = m ? py.PyObject_CallFunctionObjArgs(m, a, b, d, NULL) : NULL;
+    if (m) py.Py_DecRef(m);
+    if (a) py.Py_DecRef(a);
+    if (b) py.Py_DecRef(b);
+    if (d) py.Py_DecRef(d);
+    if (!r) return py_fail(c, method);
+    if (result) *result = r;
+    else py.Py_DecRef(r);
+    drain_log(c);
+    return fmi2OK;
+}
+
+#define GIL_CALL(body) \
+    do { \
+        PyGILState_STATE g_ = py.PyGILState_Ensure(); \
+        fmi2Status st_ = (body); \
+        py.PyGILState_Release(g_); \
+        return st_; \
+    } while (0)
+
+EXPORT fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                                      fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    Comp *c = comp;
+    c->last_successful_time = startTime;
+    PyGILState_STATE g = py.PyGILState_Ensure();
+    PyObject *t0 = py.PyFloat_FromDouble(startTime);
+    PyObject *t1 = stopTimeDefined ? py.PyFloat_FromDouble(stopTime) : (py.Py_IncRef(py.None), py.None);
+    PyObject *tol = toleranceDefined ? py.PyFloat_FromDouble(tolerance) : (py.Py_IncRef(py.None), py.None);
+    fmi2Status st = call_method(c, "setup_experiment", t0, t1, tol, NULL);
+    py.PyGILState_Release(g);
+    return st;
+}
+
+EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    GIL_CALL(call_method(c, "enter_initialization_mode", NULL, NULL, NULL, NULL));
+}
+
+EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+{
+    GIL_CALL(call_method(c, "exit_initialization_mode", NULL, NULL, NULL, NULL));
+}
+
+EXPORT fmi2Status fmi2Terminate(fmi2Component c)
+{
+    GIL_CALL(call_method(c, "terminate", NULL, NULL, NULL, NULL));
+}
+
+static fmi2Status reset(Comp *c)
+{
+    c->terminated = 0;
+    c->last_successful_time = 0.0;
+    if (make_instance(c) != 0) return py_fail(c, "fmi2Reset (slave constructor)");
+    drain_log(c);
+    return fmi2OK;
+}
+
+EXPORT fmi2Status fmi2Reset(fmi2Component c) { GIL_CALL(reset(c)); }
+
+/* ------------------------------------------------------------------------- */
+/* values: one Python call per FMI call, the vr list built once               */
+enum { T_REAL, T_INT, T_BOOL, T_STRING };
+
+static PyObject *vr_list(const fmi2ValueReference vr[], size_t n)
+{
+    PyObject *l = py.PyList_New((Py_ssize_t)n);
+    for (size_t i = 0; l && i < n; i++) {
+        PyObject *v = py.PyLong_FromUnsignedLong(vr[i]);
+        if (!v) { py.Py_DecRef(l); return NULL; }
+        py.PyList_SetItem(l, (Py_ssize_t)i, v); /* steals */
+    }
+    return l;
+}
+
+static PyObject *to_py(int type, const void *values, size_t i)
+{
+    switch (type) {
+    case T_REAL: return py.PyFloat_FromDouble(((const fmi2Real *)values)[i]);
+    case T_INT: return py.PyLong_FromLong(((const fmi2Integer *)values)[i]);
+    case T_BOOL: return py.PyBool_FromLong(((const fmi2Boolean *)values)[i] != fmi2False);
+    default: {
+        const char *s = ((const fmi2String *)values)[i];
+        return py.PyUnicode_FromString(s ? s : "");
+    }
+    }
+}
+
+static const char *SETTERS[] = {"set_real", "set_integer", "set_boolean", "set_string"};
+static const char *GETTERS[] = {"get_real", "get_integer", "get_boolean", "get_string"};
+
+static fmi2Status set_values(Comp *c, int type, const fmi2ValueReference vr[], size_t n, const void *values)
+{
+    PyObject *vrs = vr_list(vr, n), *vals = py.PyList_New((Py_ssize_t)n);
+    for (size_t i = 0; vals && i < n; i++) {
+        PyObject *v = to_py(type, values, i);
+        if (!v) break;
+        py.PyList_SetItem(vals, (Py_ssize_t)i, v);
+    }
+    if (!vrs || !vals || py.PyErr_Occurred()) {
+        if (vrs) py.Py_DecRef(vrs);
+        if (vals) py.Py_DecRef(vals);
+        return py_fail(c, SETTERS[type]);
+    }
+    if (type == T_REAL) {
+        PyObject *r = py.PyObject_CallFunctionObjArgs(c->m_set_real, vrs, vals, NULL);
+        py.Py_DecRef(vrs);
+        py.Py_DecRef(vals);
+        if (!r) return py_fail(c, "set_real");
+        py.Py_DecRef(r);
+        drain_log(c);
+        return fmi2OK;
+    }
+    return call_method(c, SETTERS[type], vrs, vals, NULL, NULL);
+}
+
+static int from_py(Comp *c, int type, PyObject *item, void *values, size_t i)
+{
+    switch (type) {
+    case T_REAL: ((fmi2Real *)values)[i] = py.PyFloat_AsDouble(item); break;
+    case T_INT: ((fmi2Integer *)values)[i] = (fmi2Integer)py.PyLong_AsLong(item); break;
+    case T_BOOL: {
+        int b = py.PyObject_IsTrue(item);
+        ((fmi2Boolean *)values)[i] = b > 0 ? fmi2True : fmi2False;
+        break;
+    }
+    default: {
+        PyObject *s = py.PyObject_Str(item);
+        PyObject *b = s ? py.PyUnicode_AsUTF8String(s) : NULL;
+        char *p = NULL;
+        Py_ssize_t len;
+        if (b && py.PyBytes_AsStringAndSize(b, &p, &len) == 0) c->strings[i] = strdup(p);
+        ((fmi2String *)values)[i] = c->strings[i] ? c->strings[i] : "";
+        if (b) py.Py_DecRef(b);
+        if (s) py.Py_DecRef(s);
+    }
+    }
+    return py.PyErr_Occurred() ? -1 : 0;
+}
+
+static fmi2Status get_values(Comp *c, int type, const fmi2ValueReference vr[], size_t n, void *values)
+{
+    PyObject *vrs = vr_list(vr, n), *r;
+    if (!vrs) return py_fail(c, GETTERS[type]);
+    if (type == T_STRING) {
+        clear_strings(c);
+        c->strings = calloc(n ? n : 1, sizeof *c->strings);
+        c->n_strings = n;
+    }
+    if (type == T_REAL) {
+        r = py.PyObject_CallFunctionObjArgs(c->m_get_real, vrs, NULL);
+        py.Py_DecRef(vrs);
+        if (!r) return py_fail(c, "get_real");
+    } else if (call_method(c, GETTERS[type], vrs, NULL, NULL, &r) != fmi2OK) {
+        return fmi2Error;
+    }
+    /* pythonfmu returns a list; any sequence of the right length is accepted */
+    Py_ssize_t len = py.PyList_Size(r);
+    int is_list = len >= 0;
+    if (!is_list) { py.PyErr_Clear(); len = py.PySequence_Size(r); }
+    if (len != (Py_ssize_t)n) {
+        if (py.PyErr_Occurred()) py.PyErr_Clear();
+        py.Py_DecRef(r);
+        log_msg(c, fmi2Error, "logStatusError", "%s: %s returned %zd values for %zu value references",
+                c->name, GETTERS[type], len, n);
+        return fmi2Error;
+    }
+    for (size_t i = 0; i < n; i++) {
+        PyObject *item = is_list ? py.PyList_GetItem(r, (Py_ssize_t)i) : py.PySequence_GetItem(r, (Py_ssize_t)i);
+        int bad = !item || from_py(c, type, item, values, i) != 0;
+        if (!is_list && item) py.Py_DecRef(item);
+        if (bad) { py.Py_DecRef(r); return py_fail(c, GETTERS[type]); }
+    }
+    py.Py_DecRef(r);
+    drain_log(c);
+    return fmi2OK;
+}
+
+EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[])
+{
+    GIL_CALL(set_values(c, T_REAL, vr, n, v));
+}
+EXPORT fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[])
+{
+    GIL_CALL(set_values(c, T_INT, vr, n, v));
+}
+EXPORT fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[])
+{
+    GIL_CALL(set_values(c, T_BOOL, vr, n, v));
+}
+EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[])
+{
+    GIL_CALL(set_values(c, T_STRING, vr, n, v));
+}
+EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
+{
+    GIL_CALL(get_values(c, T_REAL, vr, n, v));
+}
+EXPORT fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[])
+{
+    GIL_CALL(get_values(c, T_INT, vr, n, v));
+}
+EXPORT fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[])
+{
+    GIL_CALL(get_values(c, T_BOOL, vr, n, v));
+}
+EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[])
+{
+    GIL_CALL(get_values(c, T_STRING, vr, n, v));
+}
+
+/* ------------------------------------------------------------------------- */
+static fmi2Status do_step(Comp *c, double t, double h)
+{
+    PyObject *a = py.PyFloat_FromDouble(t), *b = py.PyFloat_FromDouble(h);
+    PyObject *r = a && b ? py.PyObject_CallFunctionObjArgs(c->m_do_step, a, b, NULL) : NULL;
+    if (a) py.Py_DecRef(a);
+    if (b) py.Py_DecRef(b);
+    if (!r) return py_fail(c, "do_step");
+    int ok = py.PyObject_IsTrue(r);
+    py.Py_DecRef(r);
+    drain_log(c);
+    if (ok > 0) {
+        c->last_successful_time = t + h;
+        return fmi2OK;
+    }
+    if (ok < 0) py.PyErr_Clear();
+    c->last_successful_time = t;
+    c->terminated = 1; /* pythonfmu: do_step returning False asks the master to stop */
+    return fmi2Discard;
+}
+
+EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
+{
+    (void)noSetPrior;
+    GIL_CALL(do_step(c, t, h));
+}
+
+EXPORT fmi2Status fmi2CancelStep(fmi2Component comp)
+{
+    log_msg(comp, fmi2Error, "logStatusError", "%s: fmi2CancelStep is not supported", ((Comp *)comp)->name);
+    return fmi2Error;
+}
+
+/* ------------------------------------------------------------------------- */
+/* FMU state: a State box around pythonfmu's state object (pointer kept on update) */
+static fmi2Status get_state(Comp *c, fmi2FMUstate *state)
+{
+    PyObject *r;
+    if (call_method(c, "_get_fmu_state", NULL, NULL, NULL, &r) != fmi2OK) return fmi2Error;
+    State *s = *state;
+    if (s) {
+        if (s->obj) py.Py_DecRef(s->obj);
+    } else {
+        s = calloc(1, sizeof *s);
+        *state = s;
+    }
+    s->obj = r;
+    return fmi2OK;
+}
+
+static fmi2Status set_state(Comp *c, fmi2FMUstate state)
+{
+    State *s = state;
+    if (!s || !s->obj) {
+        log_msg(c, fmi2Error, "logStatusError", "%s: fmi2SetFMUstate with a NULL state", c->name);
+        return fmi2Error;
+    }
+    py.Py_IncRef(s->obj);
+    return call_method(c, "_set_fmu_state", s->obj, NULL, NULL, NULL);
+}
+
+static fmi2Status free_state(Comp *c, fmi2FMUstate *state)
+{
+    (void)c;
+    State *s = state ? *state : NULL;
+    if (s) {
+        if (s->obj) py.Py_DecRef(s->obj);
+        free(s);
+        *state = NULL;
+    }
+    return fmi2OK;
+}
+
+/* bytes of the state (new ref) via the class's _fmu_state_to_bytes */
+static PyObject *state_bytes(Comp *c, fmi2FMUstate state)
+{
+    State *s = state;
+    PyObject *f = py.PyObject_GetAttrString(c->cls, "_fmu_state_to_bytes");
+    PyObject *b = f && s && s->obj ? py.PyObject_CallFunctionObjArgs(f, s->obj, NULL) : NULL;
+    if (f) py.Py_DecRef(f);
+    return b;
+}
+
+static fmi2Status state_size(Comp *c, fmi2FMUstate state, size_t *size)
+{
+    PyObject *b = state_bytes(c, state);
+    char *p;
+    Py_ssize_t n;
+    if (!b || py.PyBytes_AsStringAndSize(b, &p, &n) != 0) {
+        if (b) py.Py_DecRef(b);
+        return py_fail(c, "_fmu_state_to_bytes");
+    }
+    *size = (size_t)n;
+    py.Py_DecRef(b);
+    return fmi2OK;
+}
+
+static fmi2Status serialize(Comp *c, fmi2FMUstate state, fmi2Byte out[], size_t size)
+{
+    PyObject *b = state_bytes(c, state);
+    char *p;
+    Py_ssize_t n;
+    if (!b || py.PyBytes_AsStringAndSize(b, &p, &n) != 0) {
+        if (b) py.Py_DecRef(b);
+        return py_fail(c, "_fmu_state_to_bytes");
+    }
+    if ((size_t)n > size) {
+        py.Py_DecRef(b);
+        log_msg(c, fmi2Error, "logStatusError", "%s: serialized state needs %zd bytes, buffer has %zu",
+                c->name, n, size);
+        return fmi2Error;
+    }
+    memcpy(out, p, (size_t)n);
+    py.Py_DecRef(b);
+    return fmi2OK;
+}
+
+static fmi2Status deserialize(Comp *c, const fmi2Byte in[], size_t size, fmi2FMUstate *state)
+{
+    PyObject *f = py.PyObject_GetAttrString(c->cls, "_fmu_state_from_bytes");
+    PyObject *b = py.PyBytes_FromStringAndSize(in, (Py_ssize_t)size);
+    PyObject *r = f && b ? py.PyObject_CallFunctionObjArgs(f, b, NULL) : NULL;
+    if (f) py.Py_DecRef(f);
+    if (b) py.Py_DecRef(b);
+    if (!r) return py_fail(c, "_fmu_state_from_bytes");
+    State *s = *state;
+    if (s) {
+        if (s->obj) py.Py_DecRef(s->obj);
+    } else {
+        s = calloc(1, sizeof *s);
+        *state = s;
+    }
+    s->obj = r;
+    return fmi2OK;
+}
+
+EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { GIL_CALL(get_state(c, s)); }
+EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { GIL_CALL(set_state(c, s)); }
+EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { GIL_CALL(free_state(c, s)); }
+EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n)
+{
+    GIL_CALL(state_size(c, s, n));
+}
+EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n)
+{
+    GIL_CALL(serialize(c, s, b, n));
+}
+EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s)
+{
+    GIL_CALL(deserialize(c, b, n, s));
+}
+
+/* ------------------------------------------------------------------------- */
+/* not supported / status queries                                              */
+static fmi2Status unsupported(fmi2Component comp, const char *what)
+{
+    Comp *c = comp;
+    log_msg(c, fmi2Error, "logStatusError", "%s: %s is not supported by this FMU", c->name, what);
+    return fmi2Error;
+}
+
+EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+                                               const fmi2ValueReference z[], size_t nz,
+                                               const fmi2Real dv[], fmi2Real dz[])
+{
+    (void)u; (void)nu; (void)z; (void)nz; (void)dv; (void)dz;
+    return unsupported(c, "fmi2GetDirectionalDerivative");
+}
+EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                              const fmi2Integer order[], const fmi2Real v[])
+{
+    (void)vr; (void)n; (void)order; (void)v;
+    return unsupported(c, "fmi2SetRealInputDerivatives");
+}
+EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                               const fmi2Integer order[], fmi2Real v[])
+{
+    (void)vr; (void)n; (void)order; (void)v;
+    return unsupported(c, "fmi2GetRealOutputDerivatives");
+}
+EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *v)
+{
+    (void)c; (void)s; (void)v;
+    return fmi2Discard;
+}
+EXPORT fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *v)
+{
+    Comp *c = comp;
+    if (s != fmi2LastSuccessfulTime) return fmi2Discard;
+    *v = c->last_successful_time;
+    return fmi2OK;
+}
+EXPORT fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *v)
+{
+    (void)c; (void)s; (void)v;
+    return fmi2Discard;
+}
+EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *v)
+{
+    Comp *c = comp;
+    if (s != fmi2Terminated) return fmi2Discard;
+    *v = c->terminated ? fmi2True : fmi2False;
+    return fmi2OK;
+}
+EXPORT fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *v)
+{
+    (void)c; (void)s; (void)v;
+    return fmi2Discard;
+}
