@@ -117,19 +117,12 @@ def _guarded(argv: Sequence[str] | None) -> int:
 
 
 def entry() -> None:  # pragma: no cover - console script
-    """Console entry point: run :func:`main` and leave without interpreter teardown.
+    """Console entry point: exit with the status of :func:`main`.
 
-    pythonfmu 0.7.0's embedded-interpreter FMUs can corrupt the heap while the
-    interpreter finalises after they were freed ("corrupted double-linked list",
-    seen once in ~10 runs); everything is written and flushed before this, so
-    we skip the teardown with ``os._exit`` to keep the exit status honest.
+    (The former ``os._exit`` dodge of pythonfmu 0.7.0's exit crash is gone: the
+    FMUs now carry ftcfmu's own wrapper, which never finalizes Python.)
     """
-    import os
-
-    code = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
+    sys.exit(main())
 
 
 if __name__ == "__main__":  # pragma: no cover

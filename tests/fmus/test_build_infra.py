@@ -282,3 +282,46 @@ def test_is_stale_and_build_all(tmp_path):
     assert is_stale(out, **kw)
     with pytest.raises(FmuBuildError, match="missing FMU slave script.*nope_missing.py"):
         build_all(tmp_path, scripts=["nope_missing.py"])
+
+
+# --------------------------------------------------------------------------- #
+# the Linux binary: ftcfmu's wrapper, or pythonfmu's stock one
+# --------------------------------------------------------------------------- #
+def _linux_binary(fmu: Path) -> bytes:
+    with zipfile.ZipFile(fmu) as z:
+        ident = read_model_description(str(fmu)).coSimulation.modelIdentifier
+        return z.read(f"binaries/linux64/{ident}.so")
+
+
+def _stock_binary() -> bytes:
+    import pythonfmu
+    return (Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64"
+            / "libpythonfmu-export.so").read_bytes()
+
+
+def test_wrapper_replaces_stock_binary_and_records_python(toy_fmu):
+    from ftcfmu.fmus.build import compile_wrapper
+    lib, _ = compile_wrapper()
+    assert lib is not None  # this machine has cc (Debian gcc)
+    assert _linux_binary(toy_fmu) == lib.read_bytes() != _stock_binary()
+    with zipfile.ZipFile(toy_fmu) as z:
+        rec = dict(ln.split("=", 1) for ln in z.read("resources/ftcfmu_python.txt").decode().splitlines())
+    # the building interpreter's own shared libpython and site-packages
+    assert Path(rec["libpython"]).is_file() and Path(rec["libpython"]).name.startswith("libpython3")
+    assert str(Path(np.__file__).parents[1]) in rec["sitepackages"].split(os.pathsep)
+    assert read_build_info(toy_fmu)["wrapper"].startswith("ftcfmu wrapper ")
+
+
+@pytest.mark.parametrize("env", [{"FTCFMU_WRAPPER": "stock"}, {"CC": "/nonexistent/cc"}])
+def test_stock_binary_when_requested_or_no_compiler(tmp_path, monkeypatch, env):
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    fmu = _build_toy(tmp_path)
+    assert _linux_binary(fmu) == _stock_binary()
+    info = read_build_info(fmu)
+    assert info["wrapper"].startswith("pythonfmu: ")
+    assert ("FTCFMU_WRAPPER=stock" if "FTCFMU_WRAPPER" in env else "/nonexistent/cc") in info["wrapper"]
+    with zipfile.ZipFile(fmu) as z:
+        assert "resources/ftcfmu_python.txt" not in z.namelist()
+    assert validate_fmu(str(fmu)) == []
+    # not run here: the stock wrapper's unload hook is the exit-crash of issue 16

@@ -1,0 +1,155 @@
+"""Exit crashes and per-cycle cost of the FMUs in a C host and under fmpy (a script, not a test).
+
+Builds the three FMUs (and the build-infrastructure toy) with ftcfmu's wrapper
+and, with ``--stock``, with pythonfmu 0.7.0's stock binary too, then prints:
+
+- crashes (non-zero exit status) in ``--runs`` runs of the C host
+  ``tests/hosts/fmi2_host.c`` per FMU (RTLD_LOCAL, no LD_PRELOAD, no
+  PYTHONPATH; the stock binary gets LD_PRELOAD + PYTHONPATH, its documented
+  recipe) and of the three in the closed loop;
+- crashes in ``--runs`` runs of a plain fmpy script that loads the three,
+  steps them and exits normally (no ``os._exit``);
+- per-cycle cost of ``fmi2SetReal + fmi2DoStep + fmi2GetReal`` under fmpy with
+  batched value references (raw ctypes calls, as the master makes them), best
+  of 3 x 3000 cycles, each measurement in its own process.
+
+    python benchmarks/bench_hosts.py [--runs 100] [--stock] [--no-crash] [--no-speed]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests" / "hosts"))
+
+from c_host import compile_host, loop_program, run_c_host, single_program  # noqa: E402
+
+NAMES = ("VtolPlant", "UioBank", "PimController")
+
+_FMPY_EXIT = r"""
+import sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+slaves = []
+for path in sys.argv[1:]:
+    md = read_model_description(path)
+    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=md.modelName)
+    s.instantiate(); s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode(); s.exitInitializationMode()
+    slaves.append(s)
+for k in range(20):
+    for s in slaves:
+        s.doStep(currentCommunicationPoint=k * 1e-3, communicationStepSize=1e-3)
+for s in slaves:
+    s.terminate(); s.freeInstance()
+"""
+
+_FMPY_CYCLE = r"""
+import ctypes, os, sys, time
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path = sys.argv[1]
+md = read_model_description(path)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+ins = [v.valueReference for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
+outs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
+              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
+s.instantiate(); s.setupExperiment(startTime=0.0)
+s.enterInitializationMode(); s.exitInitializationMode()
+in_vr = (ctypes.c_uint * len(ins))(*ins); in_v = (ctypes.c_double * len(ins))(*[0.1] * len(ins))
+out_vr = (ctypes.c_uint * len(outs))(*outs); out_v = (ctypes.c_double * len(outs))()
+c, set_real, do_step, get_real = s.component, s.fmi2SetReal, s.fmi2DoStep, s.fmi2GetReal
+ni, no = len(ins), len(outs)
+best = float("inf"); k = 0; h = 1e-3
+for _ in range(3):
+    t0 = time.perf_counter()
+    for _ in range(3000):
+        set_real(c, in_vr, ni, in_v)
+        do_step(c, k * h, h, 1)
+        get_real(c, out_vr, no, out_v)
+        k += 1
+    best = min(best, (time.perf_counter() - t0) / 3000)
+s.terminate(); s.freeInstance()
+print(f"{best * 1e6:.2f} {ni} {no}")
+sys.stdout.flush()
+os._exit(0)  # the stock binary's exit crash must not spoil the timing run
+"""
+
+
+def _build(out: Path, stock: bool) -> dict[str, Path]:
+    env = dict(os.environ, FTCFMU_WRAPPER="stock" if stock else "ftcfmu")
+    code = ("import sys, json; from pathlib import Path; from ftcfmu.fmus.build import build_all, build_fmu; "
+            "out = Path(sys.argv[1]); ps = build_all(out); "
+            "toy = Path(sys.argv[2]); ps.append(build_fmu(toy / 'ftctoy_gain.py', out, "
+            "core_package=toy / 'ftctoy_core')); print(json.dumps({p.stem: str(p) for p in ps}))")
+    proc = subprocess.run([sys.executable, "-c", code, str(out), str(REPO / "tests" / "fmus" / "toy")],
+                          env=env, capture_output=True, text=True, check=True)
+    import json
+    return {k: Path(v) for k, v in json.loads(proc.stdout.strip().splitlines()[-1]).items()}
+
+
+def _stock_env() -> dict:
+    import site
+    import sysconfig
+    lib = Path(sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME"))
+    return {"LD_PRELOAD": str(lib), "PYTHONPATH": os.pathsep.join(site.getsitepackages())}
+
+
+def _crashes(runs: int, run_once) -> tuple[int, dict]:
+    codes: dict[int, int] = {}
+    for _ in range(runs):
+        rc = run_once()
+        codes[rc] = codes.get(rc, 0) + 1
+    return sum(v for k, v in codes.items() if k != 0), codes
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=100)
+    ap.add_argument("--stock", action="store_true", help="also measure pythonfmu's stock binary")
+    ap.add_argument("--no-crash", action="store_true")
+    ap.add_argument("--no-speed", action="store_true")
+    args = ap.parse_args(argv)
+    variants = ["ftcfmu"] + (["stock"] if args.stock else [])
+    with tempfile.TemporaryDirectory(prefix="bench_hosts_") as tmp:
+        tmp = Path(tmp)
+        exe = compile_host(tmp)
+        built = {v: _build(tmp / v, v == "stock") for v in variants}
+        if not args.no_crash:
+            print(f"crashes (non-zero exit) in {args.runs} runs; exit codes in brackets")
+            for v in variants:
+                fmus = built[v]
+                env = _stock_env() if v == "stock" else None
+                cases = [(n, single_program(n, fmus[n], n_steps=20)) for n in NAMES]
+                cases.append(("closed loop", loop_program(fmus, n_steps=20)))
+                for label, prog in cases:
+                    t0 = time.perf_counter()
+                    n, codes = _crashes(args.runs, lambda: run_c_host(exe, prog, tmp, env=env).returncode)
+                    print(f"  {v:7s} C host   {label:13s} {n:4d} / {args.runs}  {codes}  "
+                          f"({(time.perf_counter() - t0) / args.runs:.2f} s/run)", flush=True)
+                paths = [str(fmus[n]) for n in NAMES]
+                n, codes = _crashes(args.runs, lambda: subprocess.run(
+                    [sys.executable, "-c", _FMPY_EXIT, *paths], capture_output=True).returncode)
+                print(f"  {v:7s} fmpy     three FMUs    {n:4d} / {args.runs}  {codes}", flush=True)
+        if not args.no_speed:
+            print("per cycle setReal + doStep + getReal under fmpy (best of 3 x 3000), us")
+            for name in ("FtcToyGain", *NAMES):
+                cells = []
+                for v in variants:
+                    out = subprocess.run([sys.executable, "-c", _FMPY_CYCLE, str(built[v][name])],
+                                         capture_output=True, text=True, check=True).stdout.split()
+                    cells.append(f"{v} {float(out[0]):7.2f}")
+                print(f"  {name:14s} ({out[1]} in, {out[2]} out): " + "   ".join(cells), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
