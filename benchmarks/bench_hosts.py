@@ -9,11 +9,14 @@ and, with ``--stock``, with pythonfmu 0.7.0's stock binary too, then prints:
   recipe) and of the three in the closed loop;
 - crashes in ``--runs`` runs of a plain fmpy script that loads the three,
   steps them and exits normally (no ``os._exit``);
+- crashes in ``--ecos-runs`` runs of the ecos CLI (ecospy's ``ecos simulate``,
+  a C++ host, parallel by default) on our exported ``.ssp`` (1 s of the paper
+  scenario);
 - per-cycle cost of ``fmi2SetReal + fmi2DoStep + fmi2GetReal`` under fmpy with
   batched value references (raw ctypes calls, as the master makes them), best
   of 3 x 3000 cycles, each measurement in its own process.
 
-    python benchmarks/bench_hosts.py [--runs 100] [--stock] [--no-crash] [--no-speed]
+    python benchmarks/bench_hosts.py [--runs 100] [--ecos-runs 20] [--stock] [--no-crash] [--no-speed]
 """
 from __future__ import annotations
 
@@ -103,6 +106,26 @@ def _stock_env() -> dict:
     return {"LD_PRELOAD": str(lib), "PYTHONPATH": os.pathsep.join(site.getsitepackages())}
 
 
+def _ecos_crashes(fmus: dict[str, Path], work: Path, runs: int, env: dict | None) -> tuple[int, dict]:
+    import shutil
+    import stat
+
+    import ecospy
+    from ftcfmu.orchestration.case_study import Scenario, scenario_system
+    from ftcfmu.orchestration.ssp import export_ssp
+    work.mkdir()
+    exe = work / "ecos"
+    shutil.copy(Path(ecospy.__file__).parent / "binaries" / "ecos", exe)
+    exe.chmod(exe.stat().st_mode | stat.S_IXUSR)
+    system = scenario_system(Scenario(stop=1.0, algorithm="jacobi"), "accommodated", fmus["VtolPlant"].parent)
+    ssp = export_ssp(system, work / "vtol.ssp")
+    base = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "LD_PRELOAD", "VIRTUAL_ENV")}
+    base.update(env or {})
+    return _crashes(runs, lambda: subprocess.run(
+        [str(exe), "simulate", "--path", ssp.name, "--stopTime", "1", "--stepSize", "0.001", "--noCsv",
+         "-l", "err"], cwd=work, env=base, capture_output=True).returncode)
+
+
 def _crashes(runs: int, run_once) -> tuple[int, dict]:
     codes: dict[int, int] = {}
     for _ in range(runs):
@@ -114,6 +137,7 @@ def _crashes(runs: int, run_once) -> tuple[int, dict]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=100)
+    ap.add_argument("--ecos-runs", type=int, default=20)
     ap.add_argument("--stock", action="store_true", help="also measure pythonfmu's stock binary")
     ap.add_argument("--no-crash", action="store_true")
     ap.add_argument("--no-speed", action="store_true")
@@ -139,6 +163,9 @@ def main(argv=None) -> int:
                 n, codes = _crashes(args.runs, lambda: subprocess.run(
                     [sys.executable, "-c", _FMPY_EXIT, *paths], capture_output=True).returncode)
                 print(f"  {v:7s} fmpy     three FMUs    {n:4d} / {args.runs}  {codes}", flush=True)
+                if args.ecos_runs:
+                    n, codes = _ecos_crashes(fmus, tmp / f"ecos_{v}", args.ecos_runs, env)
+                    print(f"  {v:7s} ecos CLI .ssp          {n:4d} / {args.ecos_runs}  {codes}", flush=True)
         if not args.no_speed:
             print("per cycle setReal + doStep + getReal under fmpy (best of 3 x 3000), us")
             for name in ("FtcToyGain", *NAMES):
