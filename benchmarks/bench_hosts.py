@@ -14,7 +14,8 @@ and, with ``--stock``, with pythonfmu 0.7.0's stock binary too, then prints:
   scenario);
 - per-cycle cost of ``fmi2SetReal + fmi2DoStep + fmi2GetReal`` under fmpy with
   batched value references (raw ctypes calls, as the master makes them), best
-  of 3 x 3000 cycles, each measurement in its own process.
+  of 3 x 3000 cycles, each measurement in its own process, best of
+  ``--speed-rounds`` processes.
 
     python benchmarks/bench_hosts.py [--runs 100] [--ecos-runs 20] [--stock] [--no-crash] [--no-speed]
 """
@@ -138,6 +139,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=100)
     ap.add_argument("--ecos-runs", type=int, default=20)
+    ap.add_argument("--speed-rounds", type=int, default=3, help="processes per FMU and variant (best kept)")
     ap.add_argument("--stock", action="store_true", help="also measure pythonfmu's stock binary")
     ap.add_argument("--no-crash", action="store_true")
     ap.add_argument("--no-speed", action="store_true")
@@ -154,13 +156,13 @@ def main(argv=None) -> int:
                 env = _stock_env() if v == "stock" else None
                 cases = [(n, single_program(n, fmus[n], n_steps=20)) for n in NAMES]
                 cases.append(("closed loop", loop_program(fmus, n_steps=20)))
-                for label, prog in cases:
+                for label, prog in cases if args.runs else []:
                     t0 = time.perf_counter()
                     n, codes = _crashes(args.runs, lambda: run_c_host(exe, prog, tmp, env=env).returncode)
                     print(f"  {v:7s} C host   {label:13s} {n:4d} / {args.runs}  {codes}  "
                           f"({(time.perf_counter() - t0) / args.runs:.2f} s/run)", flush=True)
                 paths = [str(fmus[n]) for n in NAMES]
-                n, codes = _crashes(args.runs, lambda: subprocess.run(
+                n, codes = (0, {}) if not args.runs else _crashes(args.runs, lambda: subprocess.run(
                     [sys.executable, "-c", _FMPY_EXIT, *paths], capture_output=True).returncode)
                 print(f"  {v:7s} fmpy     three FMUs    {n:4d} / {args.runs}  {codes}", flush=True)
                 if args.ecos_runs:
@@ -169,11 +171,13 @@ def main(argv=None) -> int:
         if not args.no_speed:
             print("per cycle setReal + doStep + getReal under fmpy (best of 3 x 3000), us")
             for name in ("FtcToyGain", *NAMES):
-                cells = []
-                for v in variants:
-                    out = subprocess.run([sys.executable, "-c", _FMPY_CYCLE, str(built[v][name])],
-                                         capture_output=True, text=True, check=True).stdout.split()
-                    cells.append(f"{v} {float(out[0]):7.2f}")
+                best = {v: float("inf") for v in variants}
+                for _ in range(args.speed_rounds):  # variants interleaved: a shared machine's load hits both
+                    for v in variants:
+                        out = subprocess.run([sys.executable, "-c", _FMPY_CYCLE, str(built[v][name])],
+                                             capture_output=True, text=True, check=True).stdout.split()
+                        best[v] = min(best[v], float(out[0]))
+                cells = [f"{v} {best[v]:7.2f}" for v in variants]
                 print(f"  {name:14s} ({out[1]} in, {out[2]} out): " + "   ".join(cells), flush=True)
     return 0
 
