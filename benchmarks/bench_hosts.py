@@ -72,17 +72,18 @@ in_vr = (ctypes.c_uint * len(ins))(*ins); in_v = (ctypes.c_double * len(ins))(*[
 out_vr = (ctypes.c_uint * len(outs))(*outs); out_v = (ctypes.c_double * len(outs))()
 c, set_real, do_step, get_real = s.component, s.fmi2SetReal, s.fmi2DoStep, s.fmi2GetReal
 ni, no = len(ins), len(outs)
-best = float("inf"); k = 0; h = 1e-3
+best = cpu = float("inf"); k = 0; h = 1e-3
 for _ in range(3):
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     for _ in range(3000):
         set_real(c, in_vr, ni, in_v)
         do_step(c, k * h, h, 1)
         get_real(c, out_vr, no, out_v)
         k += 1
     best = min(best, (time.perf_counter() - t0) / 3000)
+    cpu = min(cpu, (time.thread_time() - c0) / 3000)
 s.terminate(); s.freeInstance()
-print(f"{best * 1e6:.2f} {ni} {no}")
+print(f"{best * 1e6:.2f} {ni} {no} {cpu * 1e6:.2f}")
 sys.stdout.flush()
 os._exit(0)  # the stock binary's exit crash must not spoil the timing run
 """
@@ -169,15 +170,17 @@ def main(argv=None) -> int:
                     n, codes = _ecos_crashes(fmus, tmp / f"ecos_{v}", args.ecos_runs, env)
                     print(f"  {v:7s} ecos CLI .ssp          {n:4d} / {args.ecos_runs}  {codes}", flush=True)
         if not args.no_speed:
-            print("per cycle setReal + doStep + getReal under fmpy (best of 3 x 3000), us")
+            print("per cycle setReal + doStep + getReal under fmpy (best of 3 x 3000), us wall (thread cpu)")
             for name in ("FtcToyGain", *NAMES):
                 best = {v: float("inf") for v in variants}
+                cpu = dict(best)
                 for _ in range(args.speed_rounds):  # variants interleaved: a shared machine's load hits both
                     for v in variants:
                         out = subprocess.run([sys.executable, "-c", _FMPY_CYCLE, str(built[v][name])],
                                              capture_output=True, text=True, check=True).stdout.split()
                         best[v] = min(best[v], float(out[0]))
-                cells = [f"{v} {best[v]:7.2f}" for v in variants]
+                        cpu[v] = min(cpu[v], float(out[3]))
+                cells = [f"{v} {best[v]:7.2f} (cpu {cpu[v]:6.2f})" for v in variants]
                 print(f"  {name:14s} ({out[1]} in, {out[2]} out): " + "   ".join(cells), flush=True)
     return 0
 

@@ -68,3 +68,17 @@ def test_missing_python_is_reported_and_instantiate_fails(built_fmus, host, tmp_
     assert len(logs) == 1, proc.stderr  # fmi2Fatal, through the instance's own environment
     assert str(missing) in logs[0] and "FTCFMU_LIBPYTHON" in logs[0] and "FTCFMU_PYTHONPATH" in logs[0]
     assert "fmi2Instantiate of VtolPlant returned NULL" in proc.stderr
+
+
+def test_error_is_logged_through_the_failing_instance(built_fmus, host, tmp_path):
+    prog = loop_program(built_fmus, n_steps=5)
+    ctrl = next(f for f in prog.fmus if f.name == "ctrl")
+    prog.starts.append((ctrl, "Kn[1,2]", float("nan")))
+    proc = run_c_host(host, prog, tmp_path)
+    assert proc.returncode == 4, proc.stderr  # the host stops at the failed call
+    assert "fmi2ExitInitializationMode of ctrl returned status 3" in proc.stderr  # fmi2Error
+    assert "ENVMISMATCH" not in proc.stderr, proc.stderr
+    logs = [ln for ln in proc.stderr.splitlines() if ln.startswith("LOG ")]
+    # the slave's own message, then the wrapper's note of the exception, both as ctrl's
+    assert logs and all(ln.startswith("LOG ctrl 3 ") for ln in logs), proc.stderr
+    assert "parameter Kn[1,2] = nan is not finite" in logs[0], logs
