@@ -23,6 +23,7 @@ import numpy as np
 from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ModelVariable
 
+from .faults import check_faults
 from .formats import check_archive_names
 from .system import System, SystemFileError, SystemFileWarning, flatten_value, split_ref
 
@@ -279,6 +280,7 @@ def check_system(system: System) -> CheckedSystem:
                + ", ".join(unconnected))
         warnings.warn(msg, SystemFileWarning, stacklevel=2)
         log.debug(msg)
+    check_faults(system, by_name)  # fault injection: targets, types, onsets (faults.py)
 
     if system.record is None:
         record = tuple(f"{c.name}.{v.name}" for c in comps for v in c.md.modelVariables

@@ -58,6 +58,9 @@ def export_container(system: System, out_path: str | Path,
     if algorithm is not None:
         system = system.with_experiment(algorithm=algorithm)
     chk = check_system(system)
+    if system.faults:  # fault injection lives in our master; a container would silently drop it
+        raise SystemFileError("export-container cannot carry [[faults]] (they are injected by the "
+                              "ftcfmu master): remove them or use export-ssp", system.where)
     out_path = Path(out_path).resolve()
     exp = system.experiment
     sequential = exp.algorithm == "gauss-seidel"

@@ -10,7 +10,8 @@ The system mapping::
 
     {"name": str, "connections": ["a.y -> b.u", ...], "record": [...] (optional),
      "experiment": {"start", "stop", "step", "algorithm", "order"},
-     "components": {name: {"fmu": path, "parameters": {variable: value}}}}
+     "components": {name: {"fmu": path, "parameters": {variable: value}}},
+     "faults": [{"name", "kind", "connection" | "variable", "onset", ...}] (optional)}
 
 SSP 1.0 (:func:`write_ssp`, :func:`read_ssp`): ``SystemStructure.ssd`` (valid
 against fmpy's SSP 1.0 schema) and the FMUs under ``resources/``.  Parameter
@@ -18,7 +19,9 @@ and start values are bound inline (``ssd:ParameterBindings/ssd:ParameterValues/
 ssv:ParameterSet``, one set per component, named after it).  The experiment
 goes to ``ssd:DefaultExperiment`` (start/stop), with two annotations: the Open
 Simulation Platform one (``osp:FixedStepAlgorithm baseStepSize``, read by
-libcosim) and ``org.ftcfmu`` (step, algorithm, order, recorded variables).
+libcosim) and ``org.ftcfmu`` (step, algorithm, order, recorded variables, and the
+injected faults as ``ftcfmu:Fault`` elements, see :mod:`ftcfmu.orchestration.faults`;
+libcosim and fmpy ignore it).
 Every connector has a type element (libcosim requires it) and the XML prefixes
 are exactly ``ssd:``, ``ssc:``, ``ssv:`` (libcosim matches tag names
 literally).  Reading uses :func:`fmpy.ssp.ssd.read_ssd`, then the parameter
@@ -125,6 +128,8 @@ def write_toml(data: Mapping[str, Any], path: Path) -> Path:
         lines += ["", f"[components.{key}]", f"fmu = {_toml_value(str(comp['fmu']))}",
                   f"[components.{key}.parameters]"]
         lines += [f"{json.dumps(k)} = {_toml_value(v)}" for k, v in comp.get("parameters", {}).items()]
+    for fault in data.get("faults") or ():  # arrays of tables go after every other table
+        lines += ["", "[[faults]]"] + [f"{k} = {_toml_value(v)}" for k, v in fault.items()]
     path = Path(path)
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -138,7 +143,8 @@ def _q(tag: str) -> str:
 
 def write_ssp(path: Path, *, name: str, components: Sequence[Mapping[str, Any]],
               connections: Iterable[tuple[str, str, str, str]], experiment: Mapping[str, Any],
-              record: Sequence[str] | None = None) -> Path:
+              record: Sequence[str] | None = None,
+              faults: Sequence[Mapping[str, Any]] = ()) -> Path:
     """Write an SSP 1.0 archive.
 
     Parameters
@@ -154,6 +160,9 @@ def write_ssp(path: Path, *, name: str, components: Sequence[Mapping[str, Any]],
     experiment : mapping
         ``start``, ``stop``, ``step``, ``algorithm`` and optional ``order``.
     record : sequence of str, optional
+    faults : sequence of mappings, optional
+        ``Fault.as_dict()`` of each injected fault: one ``ftcfmu:Fault`` element each
+        (attributes = the TOML keys).
     """
     root = ET.Element(_q("ssd:SystemStructureDescription"), {"version": "1.0", "name": name})
     sysel = ET.SubElement(root, _q("ssd:System"), {"name": name})
@@ -202,6 +211,8 @@ def write_ssp(path: Path, *, name: str, components: Sequence[Mapping[str, Any]],
     fe = ET.SubElement(ours, _q("ftcfmu:Experiment"), attrs)
     for r in record or ():
         ET.SubElement(fe, _q("ftcfmu:Record"), {"variable": r})
+    for f in faults:  # SSP 1.0 has no fault element: beside Record in our annotation
+        ET.SubElement(fe, _q("ftcfmu:Fault"), {k: format_value(v) for k, v in f.items()})
     ET.indent(root)
     xml = ET.tostring(root, encoding="utf-8", xml_declaration=True)
     path = Path(path)
@@ -334,6 +345,7 @@ def _ssp_mapping(path: Path, ssd, root_dir: Path, allow_external: bool) -> dict:
     # the experiment: fmpy does not read DefaultExperiment; parse it here
     exp: dict[str, Any] = {}
     record = None
+    faults: list[dict[str, Any]] = []
     try:
         tree = ET.parse(root_dir / "SystemStructure.ssd").getroot()
     except (ET.ParseError, OSError) as e:
@@ -356,9 +368,30 @@ def _ssp_mapping(path: Path, ssd, root_dir: Path, allow_external: bool) -> dict:
                 exp["order"] = fe.get("order").split()
             recs = fe.findall("ftcfmu:Record", NS)
             record = [r.get("variable", "") for r in recs] if recs else None
+            faults = [_fault_attrs(el, path) for el in fe.findall("ftcfmu:Fault", NS)]
     data: dict[str, Any] = {"name": ssd.name or top.name or path.stem, "connections": conns,
                             "experiment": exp, "components": comps}
     if record is not None:
         data["record"] = record
+    if faults:
+        data["faults"] = faults
     return data
+
+
+_FAULT_TEXT = ("name", "kind", "connection", "variable")  # the other attributes are numbers
+
+
+def _fault_attrs(el: ET.Element, where: Path) -> dict[str, Any]:
+    """One ``ftcfmu:Fault`` element as its ``[[faults]]`` table (``seed`` an int, other numbers floats)."""
+    d: dict[str, Any] = {}
+    for k, v in el.attrib.items():
+        if k in _FAULT_TEXT:
+            d[k] = v
+            continue
+        try:
+            d[k] = int(v) if k == "seed" else float(v)
+        except ValueError:
+            raise SystemFileError(f"ftcfmu:Fault {el.get('name')!r}: {k} = {v!r} is not a number",
+                                  where) from None
+    return d
 

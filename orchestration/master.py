@@ -9,7 +9,8 @@ through :mod:`~ftcfmu.orchestration.fmi`.
 
 Initialization: every FMU is instantiated, ``setupExperiment`` is called,
 parameters/start values are set, all FMUs enter initialization mode, each connection
-(in file order) copies its output's current value to its input, and all FMUs exit
+(in file order) copies its output's current value to its input (through the injected
+faults at ``k = 0``, :mod:`~ftcfmu.orchestration.faults`), and all FMUs exit
 initialization mode.  Then there are ``N + 1`` rows ``t_k = t0 + k*h``.
 
 A run always ends clean: the unpacked FMU folders are removed, the instances freed
@@ -37,6 +38,7 @@ from typing import Callable, Iterator, Sequence
 import numpy as np
 
 from .checks import CheckedSystem, check_system
+from .faults import FaultInjector, make_injector
 from .fmi import FmiCallError, Instance, remove_unpacked, unpack
 from .results import ArrayRecorder, CsvRecorder, Recorder, Tee, to_structured
 from .schedule import LoopStop, build_layout, build_plans, first_non_finite, gauss_seidel_order, run_loop
@@ -240,6 +242,8 @@ class Master:
             hook = CallTimer()
         layout = build_layout(chk, self.order)
         values = np.zeros(max(len(layout.names), 1))  # the plans hold raw pointers into it
+        # fault injection: a new injector per run (it holds state); None without faults
+        faults = make_injector(self.system, {key: i for i, key in enumerate(layout.names)})
         csv = Path(out_csv) if out_csv is not None else None
         memory = ArrayRecorder(chk.record, layout.record_idx, n + 1) if keep_rows else None
         recs: list[Recorder] = [memory] if memory is not None else []
@@ -257,7 +261,7 @@ class Master:
                     if key not in folders:
                         folders[key] = unpack(key)
                     instances.append(Instance(c.name, c.md.guid, c.md.coSimulation.modelIdentifier, folders[key]))
-                self._initialize(instances, t0, exp.stop)
+                self._initialize(instances, t0, exp.stop, faults)
                 plans = build_plans(layout, chk, instances, values, hook)
                 if stop[0]:
                     raise LoopStop(t0)
@@ -266,12 +270,14 @@ class Master:
                 for p in plans:
                     if p.n_in:
                         p.in_view[:] = values[p.src_idx]
+                        if faults is not None:
+                            faults.apply(values, p.instance.name, 0)
                 if exp.algorithm == "jacobi":
                     recorder.record(t0, values)  # row 0: the values after initialization
                     if (bad := first_non_finite(values)) is not None:
                         raise LoopStop(t0, bad_entry=bad)
                 start = _time.perf_counter()
-                run_loop(layout, plans, values, exp.algorithm, self.order, t0, h, n, recorder, stop)
+                run_loop(layout, plans, values, exp.algorithm, self.order, t0, h, n, recorder, stop, faults)
                 wall = _time.perf_counter() - start
                 t = t0 + n * h
                 for inst in instances:
@@ -303,7 +309,8 @@ class Master:
         return RunInterrupted(stop.time, recorder.rows, partial, csv, signum or signal.SIGINT)
 
     # ------------------------------------------------------------------
-    def _initialize(self, instances: list[Instance], t0: float, stop: float) -> None:
+    def _initialize(self, instances: list[Instance], t0: float, stop: float,
+                    faults: FaultInjector | None = None) -> None:
         chk = self.checked
         for inst, c in zip(instances, chk.components):
             inst.instantiate(self.fmu_logging)
@@ -316,6 +323,8 @@ class Master:
         for conn in self.system.connections:
             (si, sc), (di, dc) = by_name[conn.src], by_name[conn.dst]
             value = si.get_reals([sc.variables[conn.src_var].valueReference])
+            if faults is not None:
+                value = [faults.apply_one(conn.dst, conn.dst_var, value[0], 0)]
             di.set_reals([dc.variables[conn.dst_var].valueReference], value)
         for inst in instances:
             inst.exit_initialization_mode()

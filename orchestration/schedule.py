@@ -20,7 +20,9 @@ Hot path: per FMU and step one ``fmi2SetReal`` (if it has connected inputs), one
 arrays built once; ``fmi2GetReal`` writes straight into one value vector
 ``[outputs read | inputs set]``, and each input block is gathered from it with one
 fancy index.  A non-zero status goes to :meth:`~ftcfmu.orchestration.fmi.Instance.check`.
-After each row the value vector is checked to be finite (one dot product with
+Injected faults (:mod:`~ftcfmu.orchestration.faults`) change an input block right after
+it is gathered, before its ``fmi2SetReal``; a component no fault reaches keeps ``None``
+there (no call).  After each row the value vector is checked to be finite (one dot product with
 zeros, nan iff some entry is nan or inf; the entry is located only then).
 """
 
@@ -36,6 +38,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .checks import CheckedSystem
+from .faults import FaultInjector
 from .fmi import CallHook, FmiCallError, Instance
 from .results import Recorder
 from .system import SystemFileError, SystemFileWarning, split_ref
@@ -224,8 +227,12 @@ def first_non_finite(values: np.ndarray) -> int | None:
 
 
 def run_loop(layout: Layout, plans: Sequence[Plan], values: np.ndarray, algorithm: str, order: Sequence[int],
-             t0: float, h: float, n: int, recorder: Recorder, stop: list[int]) -> None:
+             t0: float, h: float, n: int, recorder: Recorder, stop: list[int],
+             faults: FaultInjector | None = None) -> None:
     """Run the ``n`` macro steps, handing each row to ``recorder.record(t, values)``.
+
+    ``faults`` (new per run: it holds state) is applied to each FMU's input block after
+    every gather, with the step counter ``k``.
 
     Gauss-Seidel records rows ``0..n`` (row 0 after the resolution at ``t0``), Jacobi
     rows ``1..n`` (the caller records row 0 after initialization).
@@ -239,31 +246,35 @@ def run_loop(layout: Layout, plans: Sequence[Plan], values: np.ndarray, algorith
     """
     # the one FP warning of that check (inf * 0) comes with the stop it reports
     warnings.filterwarnings("ignore", "invalid value encountered in dot", RuntimeWarning, __name__)
+    # per plan: f(values, k) on its freshly gathered inputs, or None (no fault reaches them)
+    fault_of = [faults.for_component(p.instance.name) if faults is not None else None for p in plans]
     if algorithm == "jacobi":
-        _jacobi(plans, values, t0, h, n, recorder, stop)
+        _jacobi(plans, values, t0, h, n, recorder, stop, fault_of)
     else:
-        _gauss_seidel(plans, values, order, layout.late, t0, h, n, recorder, stop)
+        _gauss_seidel(plans, values, order, layout.late, t0, h, n, recorder, stop, fault_of)
 
 
-def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop) -> None:
+def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of) -> None:
     record = recorder.record
     isfinite, dot = math.isfinite, np.dot
     zeros = np.zeros_like(values)
     # bind the named fields to locals once (attribute look-ups cost more than the calls)
     visit = [(p.component, p.set_real, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.n_in, p.in_vr, p.in_ptr,
-              p.in_view, p.src_idx, p.feedthrough, p.instance)
-             for p in (plans[i] for i in order)]
-    late = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance)
-            for p in (plans[i] for i in late) if p.n_in]
+              p.in_view, p.src_idx, p.feedthrough, p.instance, fault_of[i])
+             for i, p in ((i, plans[i]) for i in order)]
+    late = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance, fault_of[i])
+            for i, p in ((i, plans[i]) for i in late) if p.n_in]
     step = [(p.component, p.do_step, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance)
             for p in (plans[i] for i in order)]
     t = t0
     try:
         for k in range(n + 1):
             t = t0 + k * h
-            for c, set_real, get_real, out_vr, n_out, out_ptr, n_in, in_vr, in_ptr, in_view, src, ft, inst in visit:
+            for c, set_real, get_real, out_vr, n_out, out_ptr, n_in, in_vr, in_ptr, in_view, src, ft, inst, fa in visit:
                 if n_in:
                     in_view[:] = values[src]
+                    if fa is not None:
+                        fa(values, k)
                     st = set_real(c, in_vr, n_in, in_ptr)
                     if st:
                         inst.check("fmi2SetReal", st)
@@ -271,8 +282,10 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop) -> None:
                     st = get_real(c, out_vr, n_out, out_ptr)
                     if st:
                         inst.check("fmi2GetReal", st)
-            for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst in late:
+            for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst, fa in late:
                 in_view[:] = values[src]
+                if fa is not None:  # the late set at the same k: recomputed from the new true value
+                    fa(values, k)
                 st = set_real(c, in_vr, n_in, in_ptr)
                 if st:
                     inst.check("fmi2SetReal", st)
@@ -296,19 +309,21 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop) -> None:
         raise LoopStop(t, error=e) from None
 
 
-def _jacobi(plans, values, t0, h, n, recorder, stop) -> None:
+def _jacobi(plans, values, t0, h, n, recorder, stop, fault_of) -> None:
     record = recorder.record
     isfinite, dot = math.isfinite, np.dot
     zeros = np.zeros_like(values)
-    sets = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance)
-            for p in plans if p.n_in]
+    sets = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance, fa)
+            for p, fa in zip(plans, fault_of) if p.n_in]
     step = [(p.component, p.do_step, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance) for p in plans]
     t = t0
     try:
         for k in range(n):
             t = t0 + k * h
-            for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst in sets:
+            for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst, fa in sets:
                 in_view[:] = values[src]
+                if fa is not None:
+                    fa(values, k)
                 st = set_real(c, in_vr, n_in, in_ptr)
                 if st:
                     inst.check("fmi2SetReal", st)

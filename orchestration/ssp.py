@@ -50,4 +50,4 @@ def export_ssp(system: System, out_path: str | Path) -> Path:
         connections=[(c.src, c.src_var, c.dst, c.dst_var) for c in system.connections],
         experiment={"start": exp.start, "stop": exp.stop, "step": exp.step, "algorithm": exp.algorithm,
                     "order": exp.order},
-        record=system.record)
+        record=system.record, faults=[f.as_dict() for f in system.faults])

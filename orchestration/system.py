@@ -36,6 +36,13 @@ System file schema
     [components.ctrl]
     fmu = "fmus/ctrl.fmu"
 
+    [[faults]]                        # optional, any number: see ftcfmu.orchestration.faults
+    name = "s1"
+    variable = "plant.y[1]"           # or connection = "ctrl.u[2] -> plant.u[2]"
+    kind = "bias"
+    value = 0.05
+    onset = 3.0
+
 Variable names may contain dots and brackets: the component name is the text
 before the first dot.  ``name``, ``connections`` and ``record`` are top-level
 keys, so in TOML they must come before the first ``[table]``.
@@ -64,6 +71,8 @@ import numpy as np
 
 from . import formats
 from .errors import SystemFileError, SystemFileWarning
+from .faults import Fault, as_faults, parse_faults
+from .refs import Connection, split_ref
 
 __all__ = [
     "ALGORITHMS",
@@ -109,30 +118,6 @@ class Component:
     def with_parameters(self, values: Mapping[str, ParamValue]) -> "Component":
         """Copy with ``values`` merged over the current parameters."""
         return dataclasses.replace(self, parameters={**self.parameters, **values})
-
-
-@dataclass(frozen=True)
-class Connection:
-    """A connection from an output to an input."""
-
-    src: str
-    src_var: str
-    dst: str
-    dst_var: str
-
-    @classmethod
-    def parse(cls, text: str, file: str | Path | None = None) -> "Connection":
-        """Parse ``"a.y[1] -> b.u[1]"``."""
-        if not isinstance(text, str):
-            raise SystemFileError(f"connection {text!r} is not a string 'a.out -> b.in'", file)
-        parts = text.split("->")
-        if len(parts) != 2:
-            raise SystemFileError(f"connection {text!r} is not of the form 'a.out -> b.in'", file)
-        (s, sv), (d, dv) = (_split_ref(p.strip(), file, text) for p in parts)
-        return cls(s, sv, d, dv)
-
-    def __str__(self) -> str:
-        return f"{self.src}.{self.src_var} -> {self.dst}.{self.dst_var}"
 
 
 @dataclass(frozen=True)
@@ -191,6 +176,8 @@ class System:
     source : Path or None
         The file it was loaded from (for error messages and relative paths).
     name : str
+    faults : tuple of Fault
+        Faults injected by the master (:mod:`ftcfmu.orchestration.faults`); empty by default.
     """
 
     components: tuple[Component, ...]
@@ -199,6 +186,7 @@ class System:
     record: tuple[str, ...] | None = None
     source: Path | None = None
     name: str = "system"
+    faults: tuple[Fault, ...] = ()
 
     # -- named constructors ----------------------------------------------
     @classmethod
@@ -267,6 +255,8 @@ class System:
                               "algorithm": exp.algorithm, "order": exp.order}
         data["components"] = {c.name: {"fmu": fmu(c), "parameters": dict(c.parameters)}
                               for c in self.components}
+        if self.faults:
+            data["faults"] = [f.as_dict() for f in self.faults]
         return data
 
     def write_toml(self, path: str | Path) -> Path:
@@ -320,18 +310,20 @@ class System:
         """Copy with another record list (None: every Real output)."""
         return dataclasses.replace(self, record=None if record is None else tuple(record))
 
+    def with_faults(self, faults: Iterable[Fault | Mapping[str, Any]]) -> "System":
+        """Copy with the fault list replaced (:class:`~ftcfmu.orchestration.faults.Fault` or
+        ``[[faults]]``-like mappings; unnamed ones become ``f<i>``).
 
-def _split_ref(ref: str, file: str | Path | None, context: str | None = None) -> tuple[str, str]:
-    comp, dot, var = ref.partition(".")
-    if not dot or not comp or not var:
-        where = f" in {context!r}" if context else ""
-        raise SystemFileError(f"{ref!r}{where} is not of the form 'component.variable'", file)
-    return comp, var
-
-
-def split_ref(ref: str, file: str | Path | None = None) -> tuple[str, str]:
-    """Split ``"comp.var[1]"`` into ``("comp", "var[1]")``."""
-    return _split_ref(ref, file)
+        Examples
+        --------
+        >>> from ftcfmu.orchestration.scenario import default_system
+        >>> s = default_system().with_faults([
+        ...     {"name": "s1", "variable": "plant.y[1]", "kind": "bias", "value": 0.05, "onset": 3.0},
+        ...     {"connection": "ctrl.u[2] -> plant.u[2]", "kind": "gain", "value": 0.3, "onset": 2.0}])
+        >>> [(f.name, f.kind) for f in s.faults]
+        [('s1', 'bias'), ('f2', 'gain')]
+        """
+        return dataclasses.replace(self, faults=as_faults(faults, self.source))
 
 
 def flatten_value(name: str, value: ParamValue) -> dict[str, Any] | None:
@@ -395,7 +387,7 @@ def _from_dict(cls, data: Mapping[str, Any], source: Path | None, base_dir: Path
     if not isinstance(data, Mapping):
         raise SystemFileError(f"a system is a table, got {type(data).__name__}", file)
     base = base_dir if base_dir is not None else (source.parent if source else Path.cwd())
-    known = {"name", "experiment", "components", "connections", "record"}
+    known = {"name", "experiment", "components", "connections", "record", "faults"}
     for key in data:
         if key not in known:
             raise SystemFileError(f"unknown top-level key {key!r} (expected one of {sorted(known)})", file)
@@ -440,7 +432,8 @@ def _from_dict(cls, data: Mapping[str, Any], source: Path | None, base_dir: Path
     record = _strings(data, "record", file, "system")
     name = _get(data, "name", str, file, "system", "") or (source.stem if source else "system")
     return cls(components=tuple(comps), connections=conns, experiment=exp,
-               record=tuple(record) if record is not None else None, source=source, name=name)
+               record=tuple(record) if record is not None else None, source=source, name=name,
+               faults=parse_faults(data.get("faults"), file))
 
 
 def load(path: str | Path, **options: Any) -> System:
