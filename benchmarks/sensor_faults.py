@@ -28,8 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ftcfmu.orchestration.case_study import Scenario, ensure_fmus, scenario_system
+from ftcfmu.orchestration.case_study import ensure_fmus
 from ftcfmu.orchestration.master import Master
+from ftcfmu.orchestration.scenario import Scenario, scenario_system
 
 ONSET = 3.0
 THRESHOLD = 1e-6
@@ -61,7 +62,7 @@ def run(system) -> np.ndarray:
     """One co-simulation under our master; records its wall time per macro step."""
     m = Master(system)
     res = m.run()
-    WALL["one sensor fault" if system.faults else "fault-free"].append(m.stats.per_step)
+    WALL["one sensor fault" if system.faults else "fault-free"].append(m.stats.wall / m.stats.n_steps)
     return res
 
 

@@ -267,10 +267,11 @@ def as_faults(entries: Iterable[Fault | Mapping[str, Any]], file: str | Path | N
 
 
 def parse_faults(value: Any, file: str | Path | None = None) -> tuple[Fault, ...]:
-    """The ``[[faults]]`` array of a system file (``value`` as read by tomllib; None: no faults)."""
+    """The ``[[faults]]`` array of a system mapping (a list of tables, as tomllib reads it and
+    ``System.to_dict`` writes it; None: no faults)."""
     if value is None:
         return ()
-    if not isinstance(value, list):
+    if not isinstance(value, (list, tuple)):
         raise SystemFileError("faults must be an array of tables ([[faults]])", file)
     return as_faults(value, file)
 
@@ -449,6 +450,9 @@ class FaultInjector:
             return
         t = self.t0 + k * self.h
         for a in acts:
+            # outside [onset, end) a fault is the identity, except a dropout's sampling before its onset
+            if k >= a.k_end or (k < a.k_on and a.kind != "dropout"):
+                continue
             vec[a.slots] = a.map(vec[a.slots], k, t)
 
     def for_component(self, component: str) -> Callable[[np.ndarray, int], None] | None:
