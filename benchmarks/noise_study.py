@@ -1,17 +1,26 @@
-"""Noise study of the paper scenario (measurement noise std 1e-3 on every output).
+"""Noise study of the paper scenario (issue 13's targets), on the in-process core loop.
 
-Runs the in-process core loop (the same sampled-data semantics as the
-co-simulation, checked equal by tests/case) over many seeds:
+The core loop has the co-simulation's sampled-data semantics (checked equal by
+tests/fmus and tests/case).  For each noise std and seed:
 
-* 20 fault-free seeds (disturbance on): false alarms with the calibrated threshold;
-* 20 faulty seeds (70 % loss on actuator 2 at 2 s): isolation, detection delay,
-  |gamma_hat2 - 0.7| at 1.5 s after the fault and its spread.
+* a fault-free run (disturbance on, no accommodation): false alarms, and the
+  reference ``x_disturbed`` of the tracking error;
+* a faulty run (70 % loss on actuator 2 at 2 s, online activation): isolation,
+  detection delay, |gamma_hat2 - 0.7| / 0.7 at 0.5 s after the fault, the
+  online activation time after the fault, final max |x - x_disturbed|.
 
-The threshold is calibrated as in ``ftcfmu run``, by the core's rule
-(:func:`ftcfmu.components.diagnosis.calibrate_threshold`) on a fault-free noisy
-run with another seed (1000).
+Thresholds: ``designed`` (default: from the noise covariance for
+``--false-alarms-per-hour``, components.thresholds), ``calibrated`` (the
+core's rule on a fault-free run with seed 1000) or ``fixed``.
 
-Usage: python benchmarks/noise_study.py [--seeds 20] [--residual-tau 0.01] [--tau-gamma 0.2]
+``--ramps`` instead prints the slow-fault table of the README (ramps of 0.5,
+1, 2 and 5 s, noise-free and at std 1e-3): detection delay from the onset,
+and the gamma_hat2 error at the end of the ramp + 0.5 s and at the end.
+
+Usage::
+
+    python benchmarks/noise_study.py [--seeds 100] [--noise 1e-3 1e-2] [--threshold-mode designed]
+    python benchmarks/noise_study.py --ramps
 """
 from __future__ import annotations
 
@@ -19,49 +28,105 @@ import argparse
 
 import numpy as np
 
-from ftcfmu.components.closed_loop import paper_closed_loop
 from ftcfmu.components import paper
-from ftcfmu.components.diagnosis import CALIBRATION_FACTOR, DiagnoserConfig, calibrate_threshold
+from ftcfmu.components.closed_loop import paper_closed_loop
+from ftcfmu.components.diagnosis import CALIBRATION_FACTOR, Diagnoser, DiagnoserConfig, calibrate_threshold
+from ftcfmu.components.lti import vtol_system
+from ftcfmu.components.pim import ActivationConfig
+from ftcfmu.components.plant import ActuatorFault
+from ftcfmu.components.thresholds import DEFAULT_FALSE_ALARMS_PER_HOUR, design_thresholds
+
+G, T_F, H, STOP = paper.FAULT_MAGNITUDE, paper.FAULT_ONSET, paper.H, paper.STOP
+#: the CLI's defaults with noise (orchestration.cli.NOISY_DEFAULTS)
+NOISY = dict(residual_tau=0.01, tau_gamma=0.2, delta_settle=0.02)
 
 
-G = paper.FAULT_MAGNITUDE
+def config(a, noise, thr):
+    return DiagnoserConfig(h=H, threshold=tuple(np.broadcast_to(thr, (2,))), residual_tau=a.residual_tau,
+                           hold_time=a.hold_time, tau_gamma=a.tau_gamma)
 
 
-def run(seed, fault, thr, a, stop):
-    cfg = DiagnoserConfig(h=paper.H, threshold=thr, residual_tau=a.residual_tau, hold_time=a.hold_time,
-                          tau_gamma=a.tau_gamma)
-    return paper_closed_loop(stop, fault=fault, noise_std=a.noise, seed=seed, activation="never", diagnoser=cfg)[0]
+def thresholds(a, noise):
+    if noise == 0 or a.threshold_mode == "fixed":
+        return np.array([1e-6, 1e-6]) if noise == 0 else np.full(2, a.threshold)
+    if a.threshold_mode == "designed":
+        d = Diagnoser(vtol_system(), DiagnoserConfig(h=H, residual_tau=a.residual_tau))
+        return design_thresholds(d, noise, a.false_alarms_per_hour)
+    cal = paper_closed_loop(STOP, fault=False, noise_std=noise, seed=1000, activation="never",
+                            diagnoser=config(a, noise, 1e9))[0]
+    return np.full(2, calibrate_threshold(cal.t, cal.norms, factor=CALIBRATION_FACTOR))
+
+
+def activation(a):
+    return ActivationConfig(test=a.activation, delta_settle=a.delta_settle, window=a.window)
+
+
+def study(a, noise):
+    thr = thresholds(a, noise)
+    cfg = config(a, noise, thr)
+    print(f"\n== noise std {noise:g}: thresholds ({a.threshold_mode}) {np.round(thr, 6).tolist()}, "
+          f"residual_tau {a.residual_tau:g} s, tau_gamma {a.tau_gamma:g} s, activation {a.activation}")
+    fa, iso, delay, err05, act, track = 0, [], [], [], [], []
+    k05 = int(round((T_F + 0.5) / H))
+    for seed in range(a.seeds):
+        ref = paper_closed_loop(STOP, fault=False, noise_std=noise, seed=seed, activation="never", diagnoser=cfg)[0]
+        fa += bool(ref.alarms[-1].any())
+        r = paper_closed_loop(STOP, noise_std=noise, seed=seed, activation=activation(a), diagnoser=cfg)[0]
+        iso.append(int(r.isolated[-2]))
+        delay.append(r.detection_time - T_F)
+        err05.append(abs(r.gamma_hat[k05, 1] - G) / G)
+        act.append(r.activation_time - T_F)
+        track.append(float(np.max(np.abs(r.x[-1] - ref.x[-1]))))
+    n = a.seeds
+    iso, delay, err05, act, track = map(np.array, (iso, delay, err05, act, track))
+    act_ok = np.isfinite(act) & (act <= 0.5)
+    print(f"fault-free runs with a false alarm: {fa}/{n}   (target 0/{n} at 1e-3)")
+    print(f"isolated as actuator 2: {np.sum(iso == 2)}/{n}   (others: {sorted(set(iso[iso != 2].tolist()))})")
+    print(f"detection delay: mean {np.nanmean(delay) * 1e3:.1f} ms, max {np.nanmax(delay) * 1e3:.1f} ms"
+          "   (target mean <= 20 ms)")
+    print(f"|gamma_hat2 - 0.7|/0.7 at 0.5 s after the fault: median {np.median(err05):.4f}, "
+          f"max {np.max(err05):.4f}; within 2 %: {np.sum(err05 <= 0.02)}/{n}   (target >= 99)")
+    print(f"online activation after the fault: median {np.nanmedian(act):.3f} s, max {np.nanmax(act):.3f} s; "
+          f"<= 0.5 s: {np.sum(act_ok)}/{n}   (target >= 99); never: {np.sum(~np.isfinite(act))}")
+    print(f"final max |x - x_disturbed|: median {np.median(track):.2e}, max {np.max(track):.2e}; "
+          f"< 1e-2: {np.sum(track < 1e-2)}/{n}   (target >= 99)")
+
+
+def ramps(a):
+    print("| ramp | noise std | detection delay | γ̂2 error at ramp end + 0.5 s | γ̂2 error at 7 s |")
+    print("|---|---|---|---|---|")
+    for noise in (0.0, 1e-3):
+        thr = thresholds(a, noise)
+        cfg = config(a, noise, thr) if noise else DiagnoserConfig(h=H)
+        for ramp in (0.5, 1.0, 2.0, 5.0):
+            fault = (ActuatorFault(1, G, T_F, ramp),)
+            stop = max(STOP, T_F + ramp + 1.0)
+            r = paper_closed_loop(stop, noise_std=noise, seed=0, activation="never", diagnoser=cfg, faults=fault)[0]
+            k = int(round((T_F + ramp + 0.5) / H))
+            e1, e2 = abs(r.gamma_hat[k, 1] - G), abs(r.gamma_hat[-2, 1] - G)
+            print(f"| {ramp:g} s | {noise:g} | {(r.detection_time - T_F) * 1e3:.3g} ms | {e1:.2g} | {e2:.2g} |")
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--seeds", type=int, default=20)
-    ap.add_argument("--noise", type=float, default=1e-3)
-    ap.add_argument("--residual-tau", type=float, default=0.01)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seeds", type=int, default=100)
+    ap.add_argument("--noise", type=float, nargs="+", default=[1e-3, 1e-2])
+    ap.add_argument("--threshold-mode", choices=("designed", "calibrated", "fixed"), default="designed")
+    ap.add_argument("--threshold", type=float, default=1e-6, help="fixed threshold")
+    ap.add_argument("--false-alarms-per-hour", type=float, default=DEFAULT_FALSE_ALARMS_PER_HOUR)
+    ap.add_argument("--residual-tau", type=float, default=NOISY["residual_tau"])
     ap.add_argument("--hold-time", type=float, default=0.0)
-    ap.add_argument("--tau-gamma", type=float, default=0.2)
-    ap.add_argument("--factor", type=float, default=CALIBRATION_FACTOR)
+    ap.add_argument("--tau-gamma", type=float, default=NOISY["tau_gamma"])
+    ap.add_argument("--activation", default="settled")
+    ap.add_argument("--delta-settle", type=float, default=NOISY["delta_settle"])
+    ap.add_argument("--window", type=float, default=ActivationConfig.window)
+    ap.add_argument("--ramps", action="store_true", help="print the slow-fault table instead")
     a = ap.parse_args()
-    cal = run(1000, False, 1e9, a, paper.STOP)
-    thr = calibrate_threshold(cal.t, cal.norms, factor=a.factor)
-    print(f"noise std {a.noise:g}, residual_tau {a.residual_tau:g} s, hold {a.hold_time:g} s, "
-          f"tau_gamma {a.tau_gamma:g} s: calibrated threshold {thr:.4g}")
-    false_alarms = sum(run(seed, False, thr, a, paper.STOP).alarms[-1].any() for seed in range(a.seeds))
-    print(f"fault-free seeds with a false alarm: {false_alarms}/{a.seeds}")
-    iso, delays, err15, errf = [], [], [], []
-    for seed in range(a.seeds):
-        r = run(seed, True, thr, a, 4.0)
-        iso.append(int(r.isolated[-2]))
-        delays.append(r.detection_time - paper.FAULT_ONSET)
-        k = int(round((paper.FAULT_ONSET + 1.5) / paper.H))
-        err15.append(abs(r.gamma_hat[k, 1] - G) / G)
-        errf.append(abs(r.gamma_hat[-2, 1] - G) / G)
-    iso = np.array(iso)
-    print(f"faulty seeds isolated as actuator 2: {np.sum(iso == 2)}/{a.seeds} (others: {iso[iso != 2].tolist()})")
-    print(f"detection delay: mean {np.mean(delays) * 1e3:.1f} ms, max {np.max(delays) * 1e3:.1f} ms")
-    print(f"|gamma_hat2 - 0.7|/0.7 at 1.5 s after the fault: mean {np.mean(err15):.4f}, "
-          f"max {np.max(err15):.4f}, std {np.std(err15):.4f}; within 2 %: {np.sum(np.array(err15) <= 0.02)}/{a.seeds}")
-    print(f"... at 2 s after the fault: mean {np.mean(errf):.4f}, max {np.max(errf):.4f}")
+    if a.ramps:
+        ramps(a)
+        return
+    for noise in a.noise:
+        study(a, noise)
 
 
 if __name__ == "__main__":

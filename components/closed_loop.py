@@ -21,7 +21,7 @@ from .diagnosis import Diagnoser, DiagnoserConfig
 from . import paper
 from .lti import vtol_system
 from .pim import PAPER_E, Accommodator, ActivationConfig, PimDesign, paper_reference_model
-from .plant import DiscretePlant, PlantConfig, paper_disturbance, paper_fault
+from .plant import ActuatorFault, DiscretePlant, PlantConfig, paper_disturbance, paper_fault
 
 __all__ = ["simulate_closed_loop", "ClosedLoopResult", "paper_closed_loop", "settling_time"]
 
@@ -42,6 +42,8 @@ class ClosedLoopResult:
     mode: np.ndarray
     detection_time: float
     activation_time: float
+    alarm_times: np.ndarray  # (p,) each observer's alarm latch time (nan: never)
+    activation_times: np.ndarray  # (p,) each actuator's accommodation switch-on time (nan: never)
 
 
 def simulate_closed_loop(plant: DiscretePlant, diag: Diagnoser, ctrl: Accommodator, stop: float,
@@ -82,25 +84,32 @@ def simulate_closed_loop(plant: DiscretePlant, diag: Diagnoser, ctrl: Accommodat
     return ClosedLoopResult(
         t=t0 + h * np.arange(T), mode=mode, gamma_hat=D[:, L.gamma_hat], fhat=D[:, L.fhat], norms=D[:, L.norm_f],
         alarms=D[:, L.alarm], isolated=D[:, L.isolated], detection_time=diag.detection_time(ds),
-        activation_time=ctrl.activation_time(cs), **rec)
+        activation_time=ctrl.activation_time(cs), alarm_times=diag.alarm_times(ds),
+        activation_times=ctrl.activation_times(cs), **rec)
 
 
 def paper_closed_loop(stop: float = paper.STOP, *, h: float = paper.H, actuator: int = paper.FAULT_ACTUATOR,
                       magnitude: float = paper.FAULT_MAGNITUDE, onset: float = paper.FAULT_ONSET, fault: bool = True, disturbance: bool = True, noise_std: float = 0.0,
-                      seed: int = 0, activation: str = "settled",
-                      diagnoser: DiagnoserConfig | None = None) -> tuple[ClosedLoopResult, Diagnoser]:
+                      seed: int = 0, activation: str | ActivationConfig = "settled",
+                      diagnoser: DiagnoserConfig | None = None,
+                      faults: tuple[ActuatorFault, ...] | None = None) -> tuple[ClosedLoopResult, Diagnoser]:
     """The paper's scenario (section 4) in-process: VTOL, eq. (28) gains, eq. (29) disturbance, eq. (30) fault.
 
-    ``actuator`` is 0-based; ``diagnoser`` defaults to ``DiagnoserConfig(h=h)``.
-    Returns the result and the diagnoser (for its designs).
+    ``actuator`` is 0-based; ``faults`` (e.g. sequential faults on both
+    actuators) replaces the single fault of ``actuator, magnitude, onset``;
+    ``diagnoser`` defaults to ``DiagnoserConfig(h=h)``.  Returns the result and
+    the diagnoser (for its designs).
     """
     s = vtol_system()
-    plant = DiscretePlant(PlantConfig(s, faults=(paper_fault(magnitude, onset, actuator),) if fault else (),
+    if faults is None:
+        faults = (paper_fault(magnitude, onset, actuator),)
+    act = activation if isinstance(activation, ActivationConfig) else ActivationConfig(test=activation)
+    plant = DiscretePlant(PlantConfig(s, faults=tuple(faults) if fault else (),
                                       disturbance=paper_disturbance() if disturbance else None,
                                       noise_std=noise_std, seed=seed))
     diag = Diagnoser(s, diagnoser or DiagnoserConfig(h=h))
-    ctrl = Accommodator(PimDesign(s, paper_reference_model(s), PAPER_E), ActivationConfig(test=activation), h)
-    return simulate_closed_loop(plant, diag, ctrl, stop, h, oracle=activation == "oracle"), diag
+    ctrl = Accommodator(PimDesign(s, paper_reference_model(s), PAPER_E), act, h)
+    return simulate_closed_loop(plant, diag, ctrl, stop, h, oracle=act.test == "oracle"), diag
 
 
 def settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float:

@@ -19,7 +19,7 @@ input ``u_k`` applied over ``[t_k, t_k + h)``:
 
 * the loss-of-effectiveness estimate (eq. 24 corrected): ``gamma_i = -f_i /
   u_i`` as an instrumental-variable least-squares ratio over an
-  exponentially weighted window that restarts at detection, ``-S(f z) / S(u
+  exponentially weighted window that restarts at actuator i's own alarm, ``-S(f z) / S(u
   z)``, with the instrument ``z = u_{k-2}`` for the 'discrete' estimator
   (``z = u`` otherwise).  Plain least squares ``-S(f u) / S(u u)`` is biased
   under measurement noise because ``u_{k-1} = G e - K xhat_{k-1}`` and
@@ -93,7 +93,9 @@ class DiagnoserConfig:
     threshold : residual-norm thresholds, one per bank observer (or a scalar).
     hold_time : the norm must stay above threshold this long to raise the
         (latched) alarm; 0 raises on the first sample above.
-    residual_tau : time constant of the residual low-pass (0 = none).
+    residual_tau : time constant of the low-pass on each residual vector
+        (before its norm, so that the evaluated residual stays linear in the
+        noise and its covariance is designable, :mod:`~.thresholds`; 0 = none).
     method : fault estimator, one of :data:`ESTIMATORS`.
     tau : filter time constant of the 'filtered' estimator (s).
     tau_gamma : window time constant of the gamma least squares (s).
@@ -141,6 +143,7 @@ class DiagnosisOutputs:
     alarms: np.ndarray  # (p,) latched alarms 0/1
     isolated: int  # 1-based isolated actuator, 0 = none, -1 = several
     detection_time: float  # first alarm time, nan before
+    alarm_times: np.ndarray  # (p,) latch time of each observer's alarm, nan before
     xhat: np.ndarray  # (n,) eq. 21 at t_k
     fhat: np.ndarray  # (p,) latest fault estimate
     gamma_hat: np.ndarray  # (p,) loss-of-effectiveness estimate (isolated actuators only)
@@ -200,8 +203,9 @@ class Diagnoser:
                  ("residuals", p * s.m), ("xhat", s.n), ("fhat", p),  # evaluations at t_k
                  # the rest: counters, residual evaluation and latched alarms, gamma least squares
                  ("have_prev", None), ("k", None),
-                 ("norm_f", p), ("above", p), ("alarm", p), ("t_det", None), ("isolated", None),
-                 ("S_fu", p), ("S_uu", p), ("S_w", None), ("gamma", p), ("gamma_hat", p)]
+                 ("r_f", p * s.m), ("norm_f", p), ("above", p), ("alarm", p), ("t_det", None), ("isolated", None),
+                 ("t_alarm", p),  # per-observer latch time (nan before): sequential faults
+                 ("S_fu", p), ("S_uu", p), ("S_w", p), ("gamma", p), ("gamma_hat", p)]
         if self.config.method in ("filtered", "ydot"):
             parts += [("w_c", self.full_c.order), ("y_f", s.m), ("w_f", self.full_c.order), ("u_f", p)]
         self.layout = Layout(parts)
@@ -271,6 +275,7 @@ class Diagnoser:
         L = self.layout
         st = np.zeros(self.state_size)
         st[L.t_det] = np.nan
+        st[L.t_alarm] = np.nan
         if w0_bank is not None:
             st[L.w_bank] = w0_bank
         if w0_full is not None:
@@ -322,28 +327,36 @@ class Diagnoser:
         return st
 
     def _latch_alarms(self, st: np.ndarray, t: float) -> None:
-        """Norm, low-pass, threshold, hold time; latch new alarms and restart the gamma window.
+        """Low-pass, norm, threshold, hold time; latch new alarms and restart their gamma windows.
 
-        The per-actuator bookkeeping runs on plain floats: for a handful of
+        Each observer latches on its own (``t_alarm[i]``), and actuator i's
+        gamma window restarts at its own alarm, so that a second fault after a
+        first one is estimated from its own onset.  The per-actuator bookkeeping runs on plain floats: for a handful of
         actuators that is several times faster than tiny-array numpy calls.
         """
         L, a = self.layout, self._alpha_r
-        r = st[L.residuals]
-        raw = np.sqrt(self._block_sum @ (r * r)).tolist()
-        nf, above, alarm = st[L.norm_f].tolist(), st[L.above].tolist(), st[L.alarm].tolist()
-        newly = False
+        if a:  # low-pass on the residual vectors, then their norms
+            rf = st[L.r_f]
+            rf[:] = a * rf + (1.0 - a) * st[L.residuals]
+        else:
+            rf = st[L.residuals]
+        nf = np.sqrt(self._block_sum @ (rf * rf)).tolist()
+        above, alarm = st[L.above].tolist(), st[L.alarm].tolist()
+        newly = []
         for i, thr in enumerate(self._thresholds):
-            nf[i] = a * nf[i] + (1.0 - a) * raw[i]
             above[i] = above[i] + 1.0 if nf[i] > thr else 0.0
             if not alarm[i] and above[i] > self._hold_steps:
-                alarm[i], newly = 1.0, True
+                alarm[i] = 1.0
+                newly.append(i)
         st[L.norm_f], st[L.above], st[L.alarm] = nf, above, alarm
         if newly:
             idx = [i for i, on in enumerate(alarm) if on]
             st[L.isolated] = idx[0] + 1 if len(idx) == 1 else -1
             if st[L.t_det] != st[L.t_det]:  # first alarm
                 st[L.t_det] = t
-                st[L.span("S_fu", "S_w")] = 0.0  # gamma estimation window restarts at detection
+            for i in newly:  # the gamma estimation window of actuator i restarts at its alarm
+                st[L.t_alarm.start + i] = t
+                st[L.S_fu.start + i] = st[L.S_uu.start + i] = st[L.S_w.start + i] = 0.0
 
     def _discrete_fault(self, st: np.ndarray, state: np.ndarray):
         """Eq. (22) on the ZOH model: the step map's ``fhat`` rows, valid from the second sample.
@@ -389,12 +402,13 @@ class Diagnoser:
         L, c, ag = self.layout, self.config, self._alpha_g
         f, ur, z = fhat.tolist(), u_ref.tolist(), instrument.tolist()
         s_fz, s_uz, gamma = st[L.S_fu].tolist(), st[L.S_uu].tolist(), st[L.gamma].tolist()
-        weight = ag * float(st[L.S_w]) + 1.0  # the window's total weight
-        floor = weight * c.u_min ** 2  # guard: mean of u z over the window above u_min^2
+        weight = st[L.S_w].tolist()  # each window's total weight (windows restart at their own alarm)
+        u2 = c.u_min ** 2
         for i in range(len(f)):
+            weight[i] = ag * weight[i] + 1.0
             s_fz[i] = ag * s_fz[i] + f[i] * z[i]
             s_uz[i] = ag * s_uz[i] + ur[i] * z[i]
-            if s_uz[i] > floor:
+            if s_uz[i] > weight[i] * u2:  # guard: mean of u z over the window above u_min^2
                 gamma[i] = min(max(-s_fz[i] / s_uz[i], 0.0), c.gamma_max)
         st[L.S_fu], st[L.S_uu], st[L.S_w], st[L.gamma] = s_fz, s_uz, weight, gamma
 
@@ -402,9 +416,13 @@ class Diagnoser:
         """Outputs of a state after a step (residuals, alarms and ``xhat`` are those of t_k)."""
         L, s = self.layout, self.system
         return DiagnosisOutputs(st[L.residuals].reshape(s.p, s.m).copy(), st[L.norm_f].copy(), st[L.alarm].copy(),
-                                int(st[L.isolated]), float(st[L.t_det]), st[L.xhat].copy(), st[L.fhat].copy(),
+                                int(st[L.isolated]), float(st[L.t_det]), st[L.t_alarm].copy(), st[L.xhat].copy(), st[L.fhat].copy(),
                                 st[L.gamma_hat].copy())
 
     def detection_time(self, st: np.ndarray) -> float:
         """Time of the first alarm (nan before)."""
         return float(st[self.layout.t_det])
+
+    def alarm_times(self, st: np.ndarray) -> np.ndarray:
+        """Latch time of each bank observer's alarm, shape (p,) (nan before)."""
+        return st[self.layout.t_alarm].copy()

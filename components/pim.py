@@ -158,14 +158,17 @@ ACTIVATION_CODES = {name: code for code, name in enumerate(ACTIVATION_TESTS)}
 
 @dataclass(frozen=True)
 class ActivationConfig:
-    """When to switch to the accommodating control (section 3.2).
+    """When to switch to the accommodating control (section 3.2), per actuator.
+
+    Each isolated actuator is tested on its own and, once its test fires,
+    accommodated for good (sequential faults are accommodated each in turn).
 
     ``test``:
-      * ``'settled'`` (default, online): a fault is isolated and every isolated
-        actuator's ``gamma_hat`` has spread (max - min) <= ``delta_settle``
-        over the last ``window`` seconds, with ``gamma_hat >= gamma_min``.
+      * ``'settled'`` (default, online): the actuator is isolated and its
+        ``gamma_hat`` has spread (max - min) <= ``delta_settle`` over the last
+        ``window`` seconds since its isolation, with ``gamma_hat >= gamma_min``.
       * ``'oracle'`` (simulation only, the paper's test): ``|gamma - gamma_hat|
-        <= delta_th`` on every actuator, after detection; needs the true gamma.
+        <= delta_th`` on the isolated actuator; needs the true gamma.
       * ``'immediate'``: at isolation; ``'never'``: no accommodation.
     """
 
@@ -186,7 +189,13 @@ class ActivationConfig:
 
 @dataclass
 class Activation:
-    """Evaluates :class:`ActivationConfig` sample by sample (state in a flat vector, :attr:`layout`)."""
+    """Evaluates :class:`ActivationConfig` sample by sample (state in a flat vector, :attr:`layout`).
+
+    The test runs per actuator: actuator i's accommodation switches on (and
+    stays on) when actuator i is isolated and its own test fires, so that
+    sequential faults are accommodated each in turn.  ``active`` / ``t_act``
+    are the first of them (the controller's mode and activation time).
+    """
 
     config: ActivationConfig
     p: int
@@ -196,19 +205,23 @@ class Activation:
         if not (self.h > 0 and np.isfinite(self.h)):
             raise ModelError(f"sampling period h = {self.h} must be finite and > 0")
         self.nwin = max(1, int(round(self.config.window / self.h)))
-        # active: latched 0/1; t_act: activation time (nan before); count: samples since
-        # isolation; ring: the last nwin gamma_hat vectors
-        self.layout = Layout([("active", None), ("t_act", None), ("count", None), ("ring", self.nwin * self.p)])
+        # active: latched 0/1 (any actuator); t_act: first activation time (nan before);
+        # active_i, t_act_i: per actuator; count: samples since actuator i's isolation;
+        # ring: the last nwin gamma_hat vectors, written at row widx % nwin on every sample
+        # where some actuator is isolated (so it holds the last samples of each such actuator)
+        self.layout = Layout([("active", None), ("t_act", None), ("active_i", self.p), ("t_act_i", self.p),
+                              ("count", self.p), ("widx", None), ("ring", self.nwin * self.p)])
         self.state_size = self.layout.size
 
     def initial_state(self) -> np.ndarray:
         st = np.zeros(self.state_size)
         st[self.layout.t_act] = np.nan
+        st[self.layout.t_act_i] = np.nan
         return st
 
     def step(self, st: np.ndarray, t: float, gamma_hat: np.ndarray, isolated: np.ndarray,
              gamma_true: np.ndarray | None = None) -> np.ndarray:
-        """Update with the inputs at ``t``; once active it stays active (latched).  Pure."""
+        """Update with the inputs at ``t``; once active an actuator stays active (latched).  Pure."""
         st = st.copy()
         self.update(st, t, gamma_hat, isolated, gamma_true)
         return st
@@ -217,30 +230,36 @@ class Activation:
                gamma_true: np.ndarray | None = None) -> None:
         """:meth:`step` in place on ``st`` (for a caller that owns a fresh copy)."""
         c, L = self.config, self.layout
-        if st[L.active] or c.test == "never":
+        if c.test == "never":
             return
-        iso = np.asarray(isolated, float) > 0.5
+        act = st[L.active_i]
+        iso = (np.asarray(isolated, float) > 0.5) & (act == 0)  # isolated, not yet accommodated
+        count = st[L.count]
+        count[~iso] = 0  # the window only counts samples since isolation
         if not iso.any():
-            st[L.count] = 0  # the window only counts samples since isolation
             return
         g = np.asarray(gamma_hat, float)
         ring = st[L.ring].reshape(self.nwin, self.p)
-        k = int(st[L.count])
+        k = int(st[L.widx])
         ring[k % self.nwin] = g
-        st[L.count] = k + 1
-        fire = False
+        st[L.widx] = (k + 1) % self.nwin
+        count[iso] += 1
         if c.test == "immediate":
-            fire = True
+            fire = iso
         elif c.test == "settled":
-            if st[L.count] >= self.nwin:
-                spread = ring[:, iso].max(axis=0) - ring[:, iso].min(axis=0)
-                fire = bool(np.all(spread <= c.delta_settle) and np.all(g[iso] >= c.gamma_min))
-        elif c.test == "oracle":
+            fire = np.zeros(self.p, bool)
+            for i in np.flatnonzero(iso & (count >= self.nwin)):
+                col = ring[:, i]
+                fire[i] = col.max() - col.min() <= c.delta_settle and g[i] >= c.gamma_min
+        else:  # oracle
             if gamma_true is None:
                 raise ModelError("the oracle activation test needs the true gamma")
-            fire = bool(np.all(np.abs(np.asarray(gamma_true, float) - g) <= c.delta_th))
-        if fire:
-            st[L.active], st[L.t_act] = 1.0, t
+            fire = iso & (np.abs(np.asarray(gamma_true, float) - g) <= c.delta_th)
+        if fire.any():
+            act[fire] = 1.0
+            st[L.t_act_i][fire] = t
+            if not st[L.active]:
+                st[L.active], st[L.t_act] = 1.0, t
 
 
 @dataclass
@@ -265,8 +284,11 @@ class Accommodator:
         self._act = Activation(self.activation, d.system.p, self.h)
         self.layout = Layout([("activation", self._act.state_size), ("scale", d.system.p), ("refusals", None)])
         self.state_size = self.layout.size
-        self._active = self.layout.activation.start + self._act.layout.active
-        self._t_act = self.layout.activation.start + self._act.layout.t_act
+        a0, al = self.layout.activation.start, self._act.layout
+        self._active = a0 + al.active
+        self._t_act = a0 + al.t_act
+        self._active_i = slice(a0 + al.active_i.start, a0 + al.active_i.stop)
+        self._t_act_i = slice(a0 + al.t_act_i.start, a0 + al.t_act_i.stop)
         self._Gne = d.Gn @ d.e  # nominal feedforward G_n e
 
     def initial_state(self) -> np.ndarray:
@@ -289,7 +311,12 @@ class Accommodator:
         return bool(st[self._active])
 
     def activation_time(self, st: np.ndarray) -> float:
+        """First activation (nan before)."""
         return float(st[self._t_act])
+
+    def activation_times(self, st: np.ndarray) -> np.ndarray:
+        """Activation time of each actuator's accommodation, shape (p,) (nan before)."""
+        return st[self._t_act_i].copy()
 
     def refusals(self, st: np.ndarray) -> int:
         return int(st[self.layout.refusals])
@@ -301,7 +328,7 @@ class Accommodator:
         new = st.copy()
         self._act.update(new[L.activation], t, gamma_hat, isolated, gamma_true)
         if new[self._active]:
-            g = gamma_hat * (isolated > 0.5)
+            g = gamma_hat * new[self._active_i]  # accommodated actuators only, each from its own activation
             if self.design.refusal(g) is None:
                 new[L.scale] = 1.0 / (1.0 - g)
             else:

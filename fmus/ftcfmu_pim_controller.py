@@ -56,6 +56,7 @@ class PimController(FtcSlave):
         self.gamma_true = np.zeros(P)
         self.u = np.zeros(P)
         self.status = np.array([0.0, -1.0, 0.0])  # mode, activation_time, refusals
+        self.accommodation_time = np.full(P, -1.0)
         self.cstate = None
         self.ctrl = None
 
@@ -99,6 +100,10 @@ class PimController(FtcSlave):
                      description="0 = nominal control, 1 = accommodating (reconfigured) control")
         real_element(self, "activation_time", "status", 1, causality="output", variability="discrete", unit="s",
                      depends_on=(), description="time the accommodation was activated (-1 before)")
+        real_vector(self, "accommodation_time", "accommodation_time", causality="output", variability="discrete",
+                    unit="s", depends_on=(),
+                    description=[f"time the accommodation of actuator {i + 1} switched on (-1 before)"
+                                 for i in range(P)])
         real_element(self, "refusals", "status", 2, causality="output", variability="discrete", depends_on=(),
                      description="number of refused reconfigurations (unstable A - B(I - Gamma)K_r or gamma "
                                  "outside [0, 1))")
@@ -111,6 +116,8 @@ class PimController(FtcSlave):
             self.u[:] = c.control(st, self.x_hat)
             t_act = c.activation_time(st)
             self.status[:] = float(c.active(st)), (-1.0 if t_act != t_act else t_act), c.refusals(st)
+            ta = c.activation_times(st)
+            self.accommodation_time[:] = np.where(ta == ta, ta, -1.0)
 
     # ------------------------------------------------------------ configuration
     def exit_initialization_mode(self):

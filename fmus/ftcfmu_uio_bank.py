@@ -9,7 +9,7 @@ core).  At a communication point ``t_k`` with inputs ``y_k`` (measurement) and
   feedthrough on ``y``;
 * ``do_step`` runs ``Diagnoser.step`` (residual evaluation and alarms of
   ``t_k``, fault estimate, gamma estimate, observer update to ``k + 1``) and
-  stores ``r_norm``, ``alarm``, ``isolated``, ``detection_time``, ``f_hat``,
+  stores ``r_norm``, ``alarm``, ``isolated``, ``detection_time``, ``alarm_time``, ``f_hat``,
   ``gamma_hat``: these change only in ``do_step`` (no direct feedthrough).
 
 The observers are designed for the sampling period ``h``; a communication step
@@ -68,6 +68,7 @@ class UioBank(FtcSlave):
         self.r_norm = np.zeros(P)
         self.alarm = np.zeros(P)
         self.status = np.array([0.0, -1.0])  # isolated, detection_time
+        self.alarm_time = np.full(P, -1.0)
         self.f_hat = np.zeros(P)
         self.gamma_hat = np.zeros(P)
         self.dstate = None
@@ -127,6 +128,9 @@ class UioBank(FtcSlave):
                      description="isolated actuator: 0 = none, i = actuator i, -1 = several")
         real_element(self, "detection_time", "status", 1, causality="output", variability="discrete", unit="s",
                      depends_on=(), description="time of the first alarm (-1 before detection)")
+        real_vector(self, "alarm_time", "alarm_time", causality="output", variability="discrete", unit="s",
+                    depends_on=(), description=[f"time the alarm of UIO{i + 1} latched (-1 before): actuator "
+                                                f"{i + 1}'s detection time" for i in range(P)])
         real_vector(self, "f_hat", "f_hat", causality="output", depends_on=(),
                     description=[f"additive fault estimate of actuator {i + 1} (eq. 22)" for i in range(P)])
         real_vector(self, "gamma_hat", "gamma_hat", causality="output", unit="1", depends_on=(),
@@ -188,5 +192,7 @@ class UioBank(FtcSlave):
         self.gamma_hat[:] = st[lay.gamma_hat]
         t_det = st[lay.t_det]
         self.status[:] = st[lay.isolated], (-1.0 if t_det != t_det else t_det)  # nan: not detected
+        ta = st[lay.t_alarm]
+        self.alarm_time[:] = np.where(ta == ta, ta, -1.0)
         self._stale = True
         return True

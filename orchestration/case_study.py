@@ -29,7 +29,7 @@ from .figures import FIGURES
 from .report import summarize
 from .scenario import CALIBRATION_SEED_OFFSET, N_U, VARIANTS, Scenario, ScenarioError, scenario_system
 
-__all__ = ["OUTPUTS", "calibrate_threshold", "clear_outputs", "ensure_fmus", "run_case_study"]
+__all__ = ["OUTPUTS", "calibrate_threshold", "design_threshold", "clear_outputs", "ensure_fmus", "run_case_study"]
 
 #: Every file :func:`run_case_study` writes into its output folder.
 OUTPUTS = (*(f"{v}.csv" for v in VARIANTS), "calibration.csv", *FIGURES, "summary.json", "system.toml")
@@ -70,6 +70,23 @@ def calibrate_threshold(sc: Scenario, fmu_dir: Path, out: Path) -> float:
         raise ScenarioError(f"threshold calibration: {exc}") from None
 
 
+def design_threshold(sc: Scenario) -> list[float]:
+    """Thresholds of the bank observers for ``sc.false_alarms_per_hour`` from the noise covariance.
+
+    The core designs them (:func:`ftcfmu.components.thresholds.design_thresholds`) for the
+    diagnoser the UioBank FMU builds from the scenario (its default poles, ``h``, ``residual_tau``).
+    """
+    from ftcfmu.components import paper
+    from ftcfmu.components.diagnosis import Diagnoser
+    from ftcfmu.components.thresholds import design_thresholds
+
+    try:
+        diag = Diagnoser(paper.vtol_system(), DiagnoserConfig(h=sc.step, residual_tau=sc.residual_tau))
+        return design_thresholds(diag, sc.noise_std, sc.false_alarms_per_hour).tolist()
+    except ModelError as exc:
+        raise ScenarioError(f"threshold design: {exc}") from None
+
+
 def run_case_study(sc: Scenario, out: Path, fmu_dir: Path = Path("fmus")) -> dict:
     """Run every variant, write CSVs, figures and ``summary.json``; return the summary."""
     from .figures import make_figures
@@ -79,12 +96,13 @@ def run_case_study(sc: Scenario, out: Path, fmu_dir: Path = Path("fmus")) -> dic
     out.mkdir(parents=True, exist_ok=True)
     clear_outputs(out)
     ensure_fmus(fmu_dir)
-    if sc.threshold is not None:
-        thr = sc.threshold
-    elif sc.noise_std > 0:
+    mode = sc.thresholds_by
+    if mode == "designed":
+        thr = design_threshold(sc)
+    elif mode == "calibrated":
         thr = calibrate_threshold(sc, fmu_dir, out)
     else:
-        thr = float(DiagnoserConfig.threshold)
+        thr = float(DiagnoserConfig.threshold) if sc.threshold is None else sc.threshold
     results = {}
     for v in VARIANTS:
         system = scenario_system(sc, v, fmu_dir, threshold=thr)

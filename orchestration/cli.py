@@ -27,7 +27,7 @@ from typing import Sequence
 from ftcfmu.components.diagnosis import DiagnoserConfig
 
 from . import formats
-from .scenario import Scenario, ScenarioError, VARIANTS
+from .scenario import THRESHOLD_MODES, Scenario, ScenarioError, VARIANTS
 from .system import ALGORITHMS, System, SystemFileError
 
 __all__ = ["main", "CliError"]
@@ -75,8 +75,10 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--fmu-dir", help="where the FMUs are built (default: fmus/)")
     c.add_argument("--actuator", type=int, action="append", help=f"faulty actuator, 1-based (repeatable; default {d.actuators[0]})")
     c.add_argument("--magnitude", type=float, action="append", help=f"loss gamma in [0, 1) (per --actuator; default {d.magnitude[0]})")
-    c.add_argument("--onset", type=float, help=f"fault onset t_f (s) (default {d.onset})")
-    c.add_argument("--ramp", type=float, help="incipient fault ramp time (s); 0 = abrupt (default)")
+    c.add_argument("--onset", type=float, action="append",
+                   help=f"fault onset t_f (s) (per --actuator, one value = all; default {d.onset})")
+    c.add_argument("--ramp", type=float, action="append",
+                   help="incipient fault ramp time (s) (per --actuator, one value = all); 0 = abrupt (default)")
     c.add_argument("--no-disturbance", action="store_true", help="switch the unknown input of eq. 29 off")
     c.add_argument("--noise-std", type=float, help="measurement noise std on every output (default 0)")
     c.add_argument("--seed", type=int, help="noise seed (default 0)")
@@ -86,7 +88,14 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--delta-settle", type=float,
                    help=f"settled test: max spread of gamma_hat (default {d.delta_settle}; {NOISY_DEFAULTS['delta_settle']} with noise)")
     c.add_argument("--window", type=float, help=f"settled test: window (s) (default {d.window})")
-    c.add_argument("--threshold", type=float, help=f"residual threshold (default: {DiagnoserConfig.threshold}, or calibrated with noise)")
+    c.add_argument("--threshold", type=float,
+                   help=f"fixed residual threshold (default: {DiagnoserConfig.threshold} without noise, "
+                        "designed with noise)")
+    c.add_argument("--threshold-mode", choices=THRESHOLD_MODES,
+                   help="designed (default with noise: from the noise covariance for --false-alarms-per-hour) | "
+                        "calibrated (factor x the largest norm of a fault-free noisy run) | fixed (--threshold)")
+    c.add_argument("--false-alarms-per-hour", type=float,
+                   help=f"design rate of false alarms per hour (default {d.false_alarms_per_hour:g})")
     c.add_argument("--hold-time", type=float, help=f"residual must stay above threshold this long (s) (default {d.hold_time})")
     c.add_argument("--residual-tau", type=float,
                    help=f"residual low-pass time constant (s) (default {d.residual_tau}; {NOISY_DEFAULTS['residual_tau']} with noise)")
@@ -110,8 +119,8 @@ def _parser() -> argparse.ArgumentParser:
 
 #: ``run`` options that only the case study reads (dest names).
 CASE_OPTIONS = ("fmu_dir", "actuator", "magnitude", "onset", "ramp", "no_disturbance", "noise_std", "seed",
-                "estimator", "activation", "delta_th", "delta_settle", "window", "threshold", "hold_time",
-                "residual_tau", "tau_gamma")
+                "estimator", "activation", "delta_th", "delta_settle", "window", "threshold", "threshold_mode",
+                "false_alarms_per_hour", "hold_time", "residual_tau", "tau_gamma")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -125,10 +134,17 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
             return v
         return NOISY_DEFAULTS[name] if noisy and name in NOISY_DEFAULTS else getattr(d, name)
 
-    fields = ("onset", "ramp", "noise_std", "seed", "stop", "step", "estimator", "activation", "delta_th",
-              "delta_settle", "window", "hold_time", "residual_tau", "tau_gamma", "algorithm")
+    def per_actuator(name: str):  # repeatable options: one value = all actuators
+        v = getattr(args, name, None)
+        return getattr(d, name) if not v else (v[0] if len(v) == 1 else tuple(v))
+
+    fields = ("noise_std", "seed", "stop", "step", "estimator", "activation", "delta_th",
+              "delta_settle", "window", "hold_time", "residual_tau", "tau_gamma", "algorithm",
+              "false_alarms_per_hour")
     return Scenario(actuators=tuple(args.actuator or d.actuators), magnitude=tuple(args.magnitude or d.magnitude),
+                    onset=per_actuator("onset"), ramp=per_actuator("ramp"),
                     disturbance=not args.no_disturbance, threshold=args.threshold,
+                    threshold_mode=args.threshold_mode,
                     **{k: opt(k) for k in fields})
 
 

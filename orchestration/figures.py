@@ -72,7 +72,8 @@ def make_figures(results: dict, sc, threshold: float, out: Path) -> list[Path]:
         ax.plot(fau["time"], fau[f"ctrl.u[{j + 1}]"], "r-", lw=1.2)
         ax.set_ylabel(f"u{j + 1}")
         ax.set_xlabel("t (s)")
-    fig.suptitle(f"Fig. 4 - disturbance from {sc.disturbance_onset} s, fault from {sc.onset} s, no accommodation")
+    faults = ", ".join(f"actuator {a} from {t0:g} s" for a, t0 in zip(sc.actuators, sc.onsets))
+    fig.suptitle(f"Fig. 4 - disturbance from {sc.disturbance_onset} s, fault on {faults}, no accommodation")
     save(fig, "fig4_faulty.png")
 
     # fig 5: residuals of UIO1 and UIO2 (faulty run)
@@ -80,8 +81,10 @@ def make_figures(results: dict, sc, threshold: float, out: Path) -> list[Path]:
     for j, ax in enumerate(axs):
         r = np.abs(fau[f"uio.r_norm[{j + 1}]"])
         ax.semilogy(fau["time"], np.maximum(r, 1e-18), "k-", lw=1, label=f"||r{j + 1}||")
-        ax.axhline(threshold, color="r", ls="--", label=f"threshold {threshold:.3g}")
-        ax.axvline(sc.onset, color="g", ls=":", label="fault onset")
+        thr = float(np.broadcast_to(np.asarray(threshold, float), (len(axs),))[j])  # one, or one per observer
+        ax.axhline(thr, color="r", ls="--", label=f"threshold {thr:.3g}")
+        for a, t0 in zip(sc.actuators, sc.onsets):
+            ax.axvline(t0, color="g" if a == j + 1 else "0.6", ls=":", label=f"fault onset, actuator {a}")
         ax.set_ylabel(f"UIO{j + 1} residual norm")
         ax.legend(fontsize=8, loc="center right")
         ax.grid(alpha=0.3)
@@ -116,9 +119,11 @@ def make_figures(results: dict, sc, threshold: float, out: Path) -> list[Path]:
     _outputs(axs.ravel(), [nom, dis, fau, acc], ["nominal", "disturbed, fault-free", "faulty, no FTC", "accommodated"],
              ["g:", "b--", "r-", "k-"])
     act = float(acc["ctrl.activation_time"][-1])
-    for ax in axs.ravel():
-        if act >= 0:
-            ax.axvline(act, color="m", ls=":", lw=1)
+    for a in sc.actuators:  # each actuator's accommodation switches on at its own time
+        ta = float(acc[f"ctrl.accommodation_time[{a}]"][-1]) if f"ctrl.accommodation_time[{a}]" in acc.dtype.names else act
+        for ax in axs.ravel():
+            if ta >= 0:
+                ax.axvline(ta, color="m", ls=":", lw=1)
     fig.suptitle(f"Fig. 8 - accommodation (activation at {act:.3f} s)" if act >= 0 else "Fig. 8 - no activation")
     save(fig, "fig8_accommodation.png")
     return paths

@@ -45,27 +45,53 @@ def _settling(t: np.ndarray, err: np.ndarray, band: float) -> float | None:
     return _finite_or_none(settling_time(t, err, band)) if len(t) else None
 
 
-def summarize(results: dict[str, np.ndarray], sc: Scenario, threshold: float) -> dict[str, Any]:
-    """The numbers of ``summary.json`` (see the README for their definitions)."""
+def _per_actuator(acc: np.ndarray, sc: Scenario, t: np.ndarray, gh: np.ndarray) -> list[dict[str, Any]]:
+    """Per faulty actuator: its own onset, detection (alarm latch), gamma settling and accommodation."""
+    rows = []
+    for a, g, t0, tr in zip(sc.actuators, sc.gammas[[a - 1 for a in sc.actuators]], sc.onsets, sc.ramps):
+        j = a - 1
+        det = _event_time(acc, f"uio.alarm_time[{a}]")
+        after = t >= t0 + tr  # settling is measured once the fault is complete
+
+        def settle(band: float) -> float | None:
+            return _settling(t[after], gh[after, j] - g, band * g) if g > 0 else None
+        s1, s2 = settle(0.01), settle(0.02)
+        act = _event_time(acc, f"ctrl.accommodation_time[{a}]")
+        rows.append({"actuator": a, "gamma_true": float(g), "onset_s": t0, "ramp_s": tr,
+                     "detection_time_s": det, "detection_delay_s": None if det is None else det - t0,
+                     "gamma_hat_final": float(gh[-1, j]),
+                     "gamma_settling_time_s": s1,
+                     "gamma_settling_after_fault_s": None if s1 is None else s1 - t0,
+                     "gamma_settling_2pct_after_fault_s": None if s2 is None else s2 - t0,
+                     "activation_time_s": act, "activation_after_fault_s": None if act is None else act - t0})
+    return rows
+
+
+def _worst(rows: list[dict], key: str) -> float | None:
+    """The largest of a per-actuator number over the faulty actuators (None if any is None)."""
+    vals = [r[key] for r in rows if r["gamma_true"] > 0]
+    return None if not vals or None in vals else max(vals)
+
+
+def summarize(results: dict[str, np.ndarray], sc: Scenario, threshold: float | Sequence[float]) -> dict[str, Any]:
+    """The numbers of ``summary.json`` (see the README for their definitions).
+
+    With several faults the top-level settling numbers are the worst over the
+    faulty actuators, each measured from its own onset; ``per_actuator`` holds
+    each one's detection, settling and accommodation.
+    """
     acc, dis, ora = results["accommodated"], results["disturbed"], results["accommodated_oracle"]
     t = acc["time"]
     det = _event_time(acc, "uio.detection_time")
     iso = int(round(float(acc["uio.isolated"][-1])))
     g_true = sc.gammas
     gh = _cols(acc, "uio.gamma_hat", N_U)
-    faulty = [a - 1 for a in sc.actuators if g_true[a - 1] > 0]
-    # settling of gamma-hat into the 1 % (2 %) band of the true final value, per faulty actuator;
-    # None when the run ends before the fault is complete or gamma_hat has not settled at the end
-    after = t >= sc.onset + sc.ramp
-
-    def settle(band: float) -> float | None:
-        times = [_settling(t[after], gh[after, j] - g_true[j], band * g_true[j]) for j in faulty]
-        return None if not times or None in times else max(times)
-
-    s1, s2 = settle(0.01), settle(0.02)
+    per = _per_actuator(acc, sc, t, gh)
+    s1, s2 = _worst(per, "gamma_settling_time_s"), _worst(per, "gamma_settling_after_fault_s")
+    s2p = _worst(per, "gamma_settling_2pct_after_fault_s")
     act = _event_time(acc, "ctrl.activation_time")
     healthy = [j for j in range(N_U) if g_true[j] == 0]
-    post = t >= sc.onset
+    post = t >= sc.first_onset
     max_healthy = (max(float(np.max(acc[f"uio.r_norm[{j + 1}]"][post])) for j in healthy)
                    if healthy and post.any() else None)
     x_acc, x_dis = _cols(acc, "plant.x", N_X), _cols(dis, "plant.x", N_X)
@@ -75,27 +101,35 @@ def summarize(results: dict[str, np.ndarray], sc: Scenario, threshold: float) ->
     rms = float(np.sqrt(np.mean((y_acc[win] - y_dis[win]) ** 2))) if win.any() else None
     return {
         "detection_time_s": det,
-        "detection_delay_s": None if det is None else det - sc.onset,
+        "detection_delay_s": None if det is None else det - sc.first_onset,
         "isolated_actuator": iso,
+        "isolated_actuators": [j + 1 for j in range(N_U) if acc[f"uio.alarm[{j + 1}]"][-1] > 0.5],
         "gamma_true": g_true.tolist(),
         "gamma_hat_final": gh[-1].tolist(),
         "gamma_settling_time_s": s1,
-        "gamma_settling_after_fault_s": None if s1 is None else s1 - sc.onset,
-        "gamma_settling_2pct_after_fault_s": None if s2 is None else s2 - sc.onset,
+        "gamma_settling_after_fault_s": s2,
+        "gamma_settling_2pct_after_fault_s": s2p,
         "activation_time_s": act,
         "activation_time_oracle_s": _event_time(ora, "ctrl.activation_time"),
         "max_residual_healthy": max_healthy,
         "tracking_error_final": float(np.max(np.abs(x_acc[-1] - x_dis[-1]))),
         "tracking_error_final_unaccommodated": float(np.max(np.abs(x_fau[-1] - x_dis[-1]))),
         "tracking_error_rms": _finite_or_none(rms),
-        "threshold": threshold,
-        "settings": {**asdict(sc), "actuators": list(sc.actuators), "magnitude": list(sc.magnitude)},
+        "threshold": float(np.max(threshold)),  # the largest, when one per bank observer
+        "thresholds": np.broadcast_to(np.asarray(threshold, float), (N_U,)).tolist(),
+        "threshold_mode": sc.thresholds_by,
+        "per_actuator": per,
+        "settings": {**asdict(sc), "actuators": list(sc.actuators), "magnitude": list(sc.magnitude),
+                     "onset": list(sc.onsets), "ramp": list(sc.ramps)},
     }
 
 
 def format_table(summary: dict) -> str:
     """The summary as an aligned two-column table (for the terminal)."""
-    rows = [(k, v) for k, v in summary.items() if k != "settings"]
+    rows = [(k, v) for k, v in summary.items() if k not in ("settings", "per_actuator")]
+    for r in summary.get("per_actuator", []):
+        a = r["actuator"]
+        rows += [(f"actuator {a}: {k}", v) for k, v in r.items() if k != "actuator"]
     width = max(len(k) for k, _ in rows)
 
     def fmt(v):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -18,13 +19,17 @@ from ftcfmu.components.diagnosis import CALIBRATION_FACTOR, ESTIMATOR_CODES, SAM
 from ftcfmu.components.lti import ModelError
 from ftcfmu.components.pim import ACTIVATION_CODES, ActivationConfig
 from ftcfmu.components.plant import ActuatorFault
+from ftcfmu.components.thresholds import DEFAULT_FALSE_ALARMS_PER_HOUR
 
 from .system import Component, Connection, Experiment, System
 
-__all__ = ["Scenario", "ScenarioError", "VARIANTS", "CONNECTIONS", "FMU_NAMES", "MAX_SEED",
+__all__ = ["Scenario", "ScenarioError", "THRESHOLD_MODES", "VARIANTS", "CONNECTIONS", "FMU_NAMES", "MAX_SEED",
            "MAX_WINDOW_SAMPLES", "default_system", "scenario_system"]
 
 N_X, N_Y, N_U = 4, 4, 2
+#: How the residual thresholds are set: from the noise covariance for a false-alarm rate
+#: (components.thresholds), from a fault-free noisy run (factor x its largest norm), or given.
+THRESHOLD_MODES = ("designed", "calibrated", "fixed")
 VARIANTS = ("nominal", "disturbed", "faulty", "accommodated", "accommodated_oracle")
 FMU_NAMES = {"plant": "VtolPlant.fmu", "uio": "UioBank.fmu", "ctrl": "PimController.fmu"}
 
@@ -47,8 +52,9 @@ class Scenario:
 
     actuators: tuple[int, ...] = (2,)  # 1-based faulty actuators
     magnitude: tuple[float, ...] = (paper.FAULT_MAGNITUDE,)
-    onset: float = paper.FAULT_ONSET
-    ramp: float = 0.0
+    # one value for every faulty actuator, or one per actuator (sequential faults): see :attr:`onsets`
+    onset: float | tuple[float, ...] = paper.FAULT_ONSET
+    ramp: float | tuple[float, ...] = 0.0
     disturbance: bool = True
     disturbance_onset: float = paper.DISTURBANCE_ONSET
     noise_std: float = 0.0
@@ -61,7 +67,9 @@ class Scenario:
     delta_th: float = ActivationConfig.delta_th
     delta_settle: float = ActivationConfig.delta_settle
     window: float = ActivationConfig.window
-    threshold: float | None = None  # None: the core's noise-free default (1e-6), calibrated with noise
+    threshold: float | None = None  # a fixed threshold (implies threshold_mode 'fixed')
+    threshold_mode: str | None = None  # designed | calibrated | fixed; None: see :attr:`thresholds_by`
+    false_alarms_per_hour: float = DEFAULT_FALSE_ALARMS_PER_HOUR  # design rate of the 'designed' mode
     hold_time: float = DiagnoserConfig.hold_time
     residual_tau: float = DiagnoserConfig.residual_tau
     tau_gamma: float = DiagnoserConfig.tau_gamma
@@ -79,13 +87,20 @@ class Scenario:
             raise ScenarioError(f"actuator listed twice: {list(self.actuators)}")
         if len(self.magnitude) not in (1, len(self.actuators)):
             raise ScenarioError(f"{len(self.magnitude)} magnitudes for {len(self.actuators)} actuators")
+        for name in ("onset", "ramp"):
+            n = len(self._per_actuator(name, check=False))
+            if n not in (1, len(self.actuators)):
+                raise ScenarioError(f"{n} values of --{name} for {len(self.actuators)} actuators")
         mags = self.magnitude * len(self.actuators) if len(self.magnitude) == 1 else self.magnitude
-        for a, g in zip(self.actuators, mags):
-            try:  # the core's fault model owns the rule gamma in [0, 1)
-                ActuatorFault(a - 1, g, 0.0)
+        for a, g, t0, tr in zip(self.actuators, mags, self.onsets, self.ramps):
+            for k, v in (("onset", t0), ("ramp", tr)):
+                if not math.isfinite(v):
+                    raise ScenarioError(f"--{k} = {v} must be finite (actuator {a})")
+            try:  # the core's fault model owns the rules gamma in [0, 1), ramp >= 0
+                ActuatorFault(a - 1, g, t0, tr)
             except ModelError as exc:
                 raise ScenarioError(str(exc)) from None
-        finite = dict(onset=self.onset, ramp=self.ramp, start=self.start, stop=self.stop, step=self.step,
+        finite = dict(start=self.start, stop=self.stop, step=self.step,
                       noise_std=self.noise_std, disturbance_onset=self.disturbance_onset,
                       delta_th=self.delta_th, delta_settle=self.delta_settle, window=self.window,
                       hold_time=self.hold_time, residual_tau=self.residual_tau, tau_gamma=self.tau_gamma,
@@ -100,8 +115,6 @@ class Scenario:
             raise ScenarioError(problem)
         if not 0 <= self.seed <= MAX_SEED:
             raise ScenarioError(f"--seed {self.seed} must be in [0, {MAX_SEED}] (a 32-bit FMU integer)")
-        if self.ramp < 0:
-            raise ScenarioError(f"ramp = {self.ramp} must be >= 0")
         if self.noise_std < 0:
             raise ScenarioError(f"noise std = {self.noise_std} must be >= 0")
         if self.estimator not in SAMPLED_ESTIMATORS:
@@ -113,9 +126,49 @@ class Scenario:
                 raise ScenarioError(f"{k} = {getattr(self, k)} must be >= 0")
         if self.threshold is not None and not (self.threshold >= 0):
             raise ScenarioError(f"threshold = {self.threshold} must be >= 0")
+        if self.threshold_mode is not None and self.threshold_mode not in THRESHOLD_MODES:
+            raise ScenarioError(f"--threshold-mode {self.threshold_mode!r} must be one of {list(THRESHOLD_MODES)}")
+        if self.threshold is not None and self.threshold_mode not in (None, "fixed"):
+            raise ScenarioError(f"--threshold {self.threshold} is a fixed threshold: not with --threshold-mode "
+                                f"{self.threshold_mode}")
+        if self.thresholds_by in ("designed", "calibrated") and self.noise_std == 0:
+            raise ScenarioError(f"--threshold-mode {self.thresholds_by} needs --noise-std > 0 "
+                                "(without noise the residual is ~1e-15: use the fixed threshold)")
+        if not (self.false_alarms_per_hour > 0 and math.isfinite(self.false_alarms_per_hour)):
+            raise ScenarioError(f"--false-alarms-per-hour = {self.false_alarms_per_hour} must be finite and > 0")
         if self.window / self.step > MAX_WINDOW_SAMPLES:
             raise ScenarioError(f"--window {self.window} / --step {self.step} = {self.window / self.step:.3g} "
                                 f"samples: more than the maximum {MAX_WINDOW_SAMPLES}")
+
+    def _per_actuator(self, name: str, check: bool = True) -> tuple[float, ...]:
+        v = getattr(self, name)
+        vals = tuple(float(x) for x in v) if isinstance(v, (tuple, list)) else (float(v),)
+        if check and len(vals) == 1:
+            return vals * len(self.actuators)
+        return vals
+
+    @property
+    def thresholds_by(self) -> str:
+        """The threshold mode in force: the given one; else 'fixed' for a given ``threshold`` or no
+        noise (the core's 1e-6), 'designed' with noise (docs/deviations.md: the numbers that chose it)."""
+        if self.threshold_mode is not None:
+            return self.threshold_mode
+        return "fixed" if self.threshold is not None or self.noise_std == 0 else "designed"
+
+    @property
+    def onsets(self) -> tuple[float, ...]:
+        """Fault onset of each faulty actuator (in the order of :attr:`actuators`)."""
+        return self._per_actuator("onset")
+
+    @property
+    def ramps(self) -> tuple[float, ...]:
+        """Ramp time of each faulty actuator (in the order of :attr:`actuators`)."""
+        return self._per_actuator("ramp")
+
+    @property
+    def first_onset(self) -> float:
+        """The earliest fault onset (the first detection is measured from it)."""
+        return min(self.onsets)
 
     @property
     def gammas(self) -> np.ndarray:
@@ -153,17 +206,21 @@ def default_system(fmu_dir: str | Path = "fmus") -> System:
 
 
 def scenario_system(sc: Scenario, variant: str, fmu_dir: str | Path = "fmus",
-                    threshold: float = 1e-6) -> System:
+                    threshold: float | Sequence[float] = 1e-6) -> System:
     """The system of one run variant (see :data:`VARIANTS`)."""
     g = sc.gammas if variant in ("faulty", "accommodated", "accommodated_oracle") else np.zeros(N_U)
     dist = sc.disturbance and variant != "nominal"
     act = {"accommodated": sc.activation, "accommodated_oracle": "oracle"}.get(variant, "never")
+    onset, ramp = [sc.first_onset] * N_U, [0.0] * N_U  # healthy actuators: gamma 0, any onset
+    for a, t0, tr in zip(sc.actuators, sc.onsets, sc.ramps):
+        onset[a - 1], ramp[a - 1] = t0, tr
     plant = {**{f"fault_gamma[{j + 1}]": float(g[j]) for j in range(N_U)},
-             **{f"fault_onset[{j + 1}]": sc.onset for j in range(N_U)},
-             **{f"fault_ramp[{j + 1}]": sc.ramp for j in range(N_U)},
+             **{f"fault_onset[{j + 1}]": onset[j] for j in range(N_U)},
+             **{f"fault_ramp[{j + 1}]": ramp[j] for j in range(N_U)},
              "dist_enabled": bool(dist), "dist_onset": sc.disturbance_onset,
              **{f"noise_std[{i + 1}]": sc.noise_std for i in range(N_Y)}, "noise_seed": int(sc.seed)}
-    uio = {"h": sc.step, **{f"threshold[{j + 1}]": float(threshold) for j in range(N_U)},
+    thr = np.broadcast_to(np.asarray(threshold, float), (N_U,))  # one for all, or one per bank observer
+    uio = {"h": sc.step, **{f"threshold[{j + 1}]": float(thr[j]) for j in range(N_U)},
            "hold_time": sc.hold_time, "residual_tau": sc.residual_tau, "tau_gamma": sc.tau_gamma,
            "estimator": ESTIMATOR_CODES[sc.estimator]}
     ctrl = {"h": sc.step, "activation_test": ACTIVATION_CODES[act], "delta_th": sc.delta_th,

@@ -54,16 +54,20 @@ def case(tmp_path_factory):
     return work / "out", p.stdout
 
 
-def reference(fault: bool, disturbance: bool, t_switch: float | None, stop=7.0, h=1e-3):
+def reference(fault: bool, disturbance: bool, t_switch, stop=7.0, h=1e-3, gammas=(0.0, 0.7), onsets=(2.0, 2.0)):
     """Monolithic sampled-data closed loop: x' = A x + B (I - Gamma(t)) u + e3 d(t).
 
-    Before ``t_switch``: eq. (28), ``u = e - K_n x``; from it, eq. (25)-(26) with the
-    true Gamma: ``K_r = (I - Gamma)^-1 K_n``, ``G_r e = (I - Gamma)^-1 e``.
+    Actuator i loses ``gammas[i]`` from ``onsets[i]``.  Before ``t_switch``
+    (one time, or one per actuator): eq. (28), ``u = e - K_n x``; from it,
+    eq. (25)-(26) with the true Gamma: ``K_r = (I - Gamma)^-1 K_n``, ``G_r e =
+    (I - Gamma)^-1 e`` (row i of the gains from actuator i's switch time).
     """
-    scale = 1.0 / (1.0 - np.array([0.0, 0.7]))  # (I - Gamma)^-1
+    gammas, onsets = np.array(gammas), np.array(onsets)
+    scale = 1.0 / (1.0 - gammas)  # (I - Gamma)^-1
+    sw = np.full(2, np.inf) if t_switch is None else np.broadcast_to(np.array(t_switch, float), (2,))
 
     def f(tt, xx, u):
-        g = np.array([0.0, 0.7 if fault and tt >= 2.0 else 0.0])
+        g = np.where(fault & (tt >= onsets), gammas, 0.0)
         d = 0.5 * xx[1] + 0.2 * xx[2] if disturbance and tt >= 1.0 else 0.0
         return A @ xx + B @ ((1 - g) * u) + np.array([0, 0, d, 0])
 
@@ -72,8 +76,8 @@ def reference(fault: bool, disturbance: bool, t_switch: float | None, stop=7.0, 
     for k in range(int(round(stop / h))):
         t = k * h
         u = E - KN @ x
-        if t_switch is not None and t >= t_switch - 1e-12:
-            u = scale * u
+        if t_switch is not None:
+            u = np.where(t >= sw - 1e-12, scale * u, u)
         x = solve_ivp(f, (t, t + h), x, method="DOP853", rtol=1e-10, atol=1e-12, args=(u,)).y[:, -1]
         out.append(x)
     return np.array(out)
@@ -132,7 +136,33 @@ def test_cosimulation_matches_independent_reference(case, variant, fault, dist):
     np.testing.assert_allclose(_x(res), ref, rtol=0, atol=1e-6)
 
 
+def test_sequential_faults_each_detected_estimated_accommodated(tmp_path):
+    """``--onset`` per ``--actuator``: fault 1 at 2 s, fault 2 at 3 s, each seen and accommodated in turn."""
+    out = tmp_path / "out"
+    p = _cli("run", "--out", str(out), "--fmu-dir", str(tmp_path / "fmus"),
+             "--actuator", "1", "--actuator", "2", "--magnitude", "0.5", "--magnitude", "0.7",
+             "--onset", "2", "--onset", "3", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["isolated_actuators"] == [1, 2] and s["isolated_actuator"] == -1
+    per = {r["actuator"]: r for r in s["per_actuator"]}
+    for a, g, t0 in ((1, 0.5, 2.0), (2, 0.7, 3.0)):
+        assert t0 < per[a]["detection_time_s"] <= t0 + 1e-3 + 1e-9  # within one sample of its own onset
+        assert per[a]["gamma_settling_after_fault_s"] <= 0.1
+        assert abs(s["gamma_hat_final"][a - 1] - g) <= 1e-3 * g
+        assert per[a]["detection_time_s"] < per[a]["activation_time_s"] < t0 + 1.0
+    res = _read(out / "accommodated.csv")
+    t_sw = [per[a]["activation_time_s"] + 1e-3 for a in (1, 2)]  # new gains apply from the next sample
+    ref = reference(True, True, t_sw, gammas=(0.5, 0.7), onsets=(2.0, 3.0))
+    np.testing.assert_allclose(_x(res), ref, rtol=0, atol=1e-6)
+    assert s["tracking_error_final"] < 1e-2
+
+
 @pytest.mark.parametrize("args, message", [
+    (["--actuator", "1", "--actuator", "2", "--onset", "2", "--onset", "3", "--onset", "4"],
+     "3 values of --onset for 2 actuators"),
+    (["--threshold-mode", "designed"], "--threshold-mode designed needs --noise-std > 0"),
+    (["--noise-std", "1e-3", "--false-alarms-per-hour", "0"], "--false-alarms-per-hour = 0.0 must be finite and > 0"),
     (["--magnitude", "1.0"], "must be in [0, 1)"),
     (["--step", "0"], "needs step > 0 and stop > start (start=0.0, stop=7.0, step=0.0)"),
     (["--stop", "0"], "needs step > 0 and stop > start (start=0.0, stop=0.0, step=0.001)"),

@@ -221,7 +221,8 @@ def bank_reference(loop):
 
 
 BANK_OUT = (XH + [f"r{i}[{k}]" for i in (1, 2) for k in range(1, 5)]
-            + ["r_norm[1]", "r_norm[2]"] + AL + ["isolated", "detection_time", "f_hat[1]", "f_hat[2]"] + GH)
+            + ["r_norm[1]", "r_norm[2]"] + AL + ["isolated", "detection_time", "f_hat[1]", "f_hat[2]"] + GH
+            + ["alarm_time[1]", "alarm_time[2]"])
 
 
 @pytest.fixture(scope="module")
@@ -245,6 +246,8 @@ def test_bank_matches_core(bank_fmpy, loop):
                                   [-1.0 if np.isnan(o.detection_time) else o.detection_time for o in outs])
     assert res["detection_time"][-1] == loop.detection_time
     assert np.all(columns(res, AL)[0] == 0) and res["detection_time"][0] == -1.0
+    np.testing.assert_array_equal(columns(res, ["alarm_time[1]", "alarm_time[2]"])[-1],
+                                  np.where(np.isnan(loop.alarm_times), -1.0, loop.alarm_times))
 
 
 def controller_inputs(loop, oracle: bool) -> np.ndarray:
@@ -258,7 +261,8 @@ def test_controller_matches_core(unzipped, loop, test, code):
     inp = controller_inputs(loop, test == "oracle")
     res = simulate_fmu(unzipped["PimController"], stop_time=STOP, step_size=H, output_interval=H,
                        start_values={"activation_test": code}, input=signal(XH + GH + AL + GT, inp),
-                       output=U + ["mode", "activation_time", "refusals"])
+                       output=U + ["mode", "activation_time", "refusals", "accommodation_time[1]",
+                                   "accommodation_time[2]"])
     c = paper_controller(test)
     cs = c.initial_state()
     u_ref, mode_ref = [c.control(cs, inp[0, :4])], [c.active(cs)]
@@ -271,6 +275,10 @@ def test_controller_matches_core(unzipped, loop, test, code):
     t_act = c.activation_time(cs)
     assert np.isfinite(t_act) and res["activation_time"][-1] == t_act
     assert res["activation_time"][0] == -1.0 and res["refusals"][-1] == c.refusals(cs)
+    ta = c.activation_times(cs)
+    np.testing.assert_array_equal(columns(res, ["accommodation_time[1]", "accommodation_time[2]"])[-1],
+                                  np.where(np.isnan(ta), -1.0, ta))
+    assert res["accommodation_time[2]"][-1] == t_act  # the single fault is on actuator 2
     if test == "settled":  # same inputs as the loop: same control and mode as the loop
         np.testing.assert_allclose(columns(res, U)[0], loop.u[0], rtol=0, atol=ATOL)
         np.testing.assert_array_equal(res["mode"], loop.mode)
