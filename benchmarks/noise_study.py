@@ -38,7 +38,7 @@ from ftcfmu.components.thresholds import DEFAULT_FALSE_ALARMS_PER_HOUR, design_t
 
 G, T_F, H, STOP = paper.FAULT_MAGNITUDE, paper.FAULT_ONSET, paper.H, paper.STOP
 #: the CLI's defaults with noise (orchestration.cli.NOISY_DEFAULTS)
-NOISY = dict(residual_tau=0.01, tau_gamma=0.2, delta_settle=0.02)
+NOISY = dict(residual_tau=0.01, tau_gamma=1.0, delta_settle=0.02, activation="confident")
 
 
 def config(a, noise, thr):
@@ -117,7 +117,7 @@ def main():
     ap.add_argument("--residual-tau", type=float, default=NOISY["residual_tau"])
     ap.add_argument("--hold-time", type=float, default=0.0)
     ap.add_argument("--tau-gamma", type=float, default=NOISY["tau_gamma"])
-    ap.add_argument("--activation", default="settled")
+    ap.add_argument("--activation", default=NOISY["activation"])
     ap.add_argument("--delta-settle", type=float, default=NOISY["delta_settle"])
     ap.add_argument("--window", type=float, default=ActivationConfig.window)
     ap.add_argument("--ramps", action="store_true", help="print the slow-fault table instead")

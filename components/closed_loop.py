@@ -36,6 +36,7 @@ class ClosedLoopResult:
     gamma: np.ndarray
     gamma_hat: np.ndarray
     fhat: np.ndarray
+    gamma_std: np.ndarray
     norms: np.ndarray
     alarms: np.ndarray
     isolated: np.ndarray
@@ -75,14 +76,16 @@ def simulate_closed_loop(plant: DiscretePlant, diag: Diagnoser, ctrl: Accommodat
         if k == nsteps:
             break
         # the controller sees the diagnoser outputs of the previous step
-        cs = ctrl.step(cs, t, ds[L.gamma_hat], ds[L.alarm], g if oracle else None)
+        cs = ctrl.step(cs, t, ds[L.gamma_hat], ds[L.alarm], g if oracle else None, ds[L.gamma_std])
         ds = diag.step(ds, t, y, u, s.C @ plant.derivative(x, u, t) if ydot_needed else None)
         D[k] = ds
         x = plant.step(x, u, t, h)
     if nsteps > 0:  # the last row is not stepped: it holds the latest estimates and alarms
-        D[nsteps, L.gamma_hat], D[nsteps, L.alarm] = D[nsteps - 1, L.gamma_hat], D[nsteps - 1, L.alarm]
+        for part in (L.gamma_hat, L.alarm, L.gamma_std):
+            D[nsteps, part] = D[nsteps - 1, part]
     return ClosedLoopResult(
-        t=t0 + h * np.arange(T), mode=mode, gamma_hat=D[:, L.gamma_hat], fhat=D[:, L.fhat], norms=D[:, L.norm_f],
+        t=t0 + h * np.arange(T), mode=mode, gamma_hat=D[:, L.gamma_hat], fhat=D[:, L.fhat],
+        gamma_std=D[:, L.gamma_std], norms=D[:, L.norm_f],
         alarms=D[:, L.alarm], isolated=D[:, L.isolated], detection_time=diag.detection_time(ds),
         activation_time=ctrl.activation_time(cs), alarm_times=diag.alarm_times(ds),
         activation_times=ctrl.activation_times(cs), **rec)

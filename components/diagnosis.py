@@ -43,7 +43,7 @@ from .lti import LTISystem, ModelError, zoh
 from .uio import UIODesign, design_bank, design_full_uio
 
 __all__ = ["DiagnoserConfig", "Diagnoser", "DiagnosisOutputs", "ESTIMATORS", "ESTIMATOR_CODES",
-           "CALIBRATION_FACTOR", "calibrate_threshold"]
+           "CALIBRATION_FACTOR", "calibrate_threshold", "GAMMA_STD_UNKNOWN", "MIN_BATCHES"]
 
 ESTIMATORS = ("discrete", "filtered", "ydot")
 #: Integer code of each estimator (its index): the FMU parameter ``estimator``.
@@ -51,6 +51,9 @@ ESTIMATOR_CODES = {name: code for code, name in enumerate(ESTIMATORS)}
 #: Estimators that need no measured derivative (the ones an FMU can run on its inputs).
 SAMPLED_ESTIMATORS = tuple(m for m in ESTIMATORS if m != "ydot")
 
+GAMMA_STD_UNKNOWN = 1.0  #: gamma_std before it can be estimated (a loss is in [0, 1))
+MIN_BATCHES = 10  #: complete batches before gamma_std is estimated
+VAR_FLOOR = 0.25  #: gamma variance >= this fraction of its lag-0 batch-means value
 CALIBRATION_FACTOR = 2.0  #: threshold = factor x largest fault-free residual norm
 CALIBRATION_SKIP = 0.1  #: observer start-up excluded from the calibration (s)
 
@@ -101,6 +104,8 @@ class DiagnoserConfig:
     tau_gamma : window time constant of the gamma least squares (s).
     u_min : guard on |u| for the gamma ratio.
     gamma_max : clip of gamma-hat (< 1).
+    gamma_batch : batch length (s) of the batch-means standard error of gamma-hat
+        (``gamma_std``); longer than the correlation time of the fault-estimate noise.
     """
 
     h: float = 1e-3
@@ -115,6 +120,7 @@ class DiagnoserConfig:
     u_min: float = 1e-3
     gamma_max: float = 0.99
     disturbance_order: int = 1
+    gamma_batch: float = 0.02
 
     def __post_init__(self) -> None:
         checks = [
@@ -128,6 +134,7 @@ class DiagnoserConfig:
             (0 <= self.gamma_max < 1, f"gamma_max = {self.gamma_max} must be in [0, 1)"),
             (np.all(np.asarray(self.threshold, float) >= 0), f"threshold = {self.threshold} must be >= 0"),
             (self.disturbance_order in (0, 1), f"disturbance_order = {self.disturbance_order} must be 0 or 1"),
+            (self.gamma_batch >= self.h, f"gamma_batch = {self.gamma_batch} must be >= h = {self.h}"),
         ]
         for ok, msg in checks:
             if not ok:
@@ -147,6 +154,7 @@ class DiagnosisOutputs:
     xhat: np.ndarray  # (n,) eq. 21 at t_k
     fhat: np.ndarray  # (p,) latest fault estimate
     gamma_hat: np.ndarray  # (p,) loss-of-effectiveness estimate (isolated actuators only)
+    gamma_std: np.ndarray  # (p,) its batch-means standard error (GAMMA_STD_UNKNOWN before it exists)
 
 
 @dataclass
@@ -177,6 +185,8 @@ class Diagnoser:
         self._alpha_r = np.exp(-c.h / c.residual_tau) if c.residual_tau > 0 else 0.0
         self._alpha_g = np.exp(-c.h / c.tau_gamma) if c.tau_gamma > 0 else 0.0
         self._hold_steps = int(np.ceil(c.hold_time / c.h - 1e-9))
+        self._batch = max(1, int(round(c.gamma_batch / c.h)))
+        self._lam2 = self._alpha_g ** (2 * self._batch)  # weight^2 of a batch one batch older
         if c.method in ("filtered", "ydot"):
             # continuous eq. (22) on the continuous design; observer run with y held
             self.full_c = design_full_uio(s, c.full_poles, dt=0.0)
@@ -205,7 +215,12 @@ class Diagnoser:
                  ("have_prev", None), ("k", None),
                  ("r_f", p * s.m), ("norm_f", p), ("above", p), ("alarm", p), ("t_det", None), ("isolated", None),
                  ("t_alarm", p),  # per-observer latch time (nan before): sequential faults
-                 ("S_fu", p), ("S_uu", p), ("S_w", p), ("gamma", p), ("gamma_hat", p)]
+                 ("S_fu", p), ("S_uu", p), ("S_w", p),
+                 # batch means of the gamma standard error: current batch sums and sample count,
+                 # discounted sums of the batch products, number of batches
+                 ("B_fz", p), ("B_uz", p), ("B_k", p), ("V_aa", p), ("V_ac", p), ("V_cc", p), ("B_n", p),
+                 ("P_fz", p), ("P_uz", p), ("W_aa", p), ("W_ac", p), ("W_cc", p),  # previous batch, lag-1 sums
+                 ("gamma", p), ("gamma_hat", p), ("gamma_std", p)]
         if self.config.method in ("filtered", "ydot"):
             parts += [("w_c", self.full_c.order), ("y_f", s.m), ("w_f", self.full_c.order), ("u_f", p)]
         self.layout = Layout(parts)
@@ -276,6 +291,7 @@ class Diagnoser:
         st = np.zeros(self.state_size)
         st[L.t_det] = np.nan
         st[L.t_alarm] = np.nan
+        st[L.gamma_std] = GAMMA_STD_UNKNOWN
         if w0_bank is not None:
             st[L.w_bank] = w0_bank
         if w0_full is not None:
@@ -323,6 +339,7 @@ class Diagnoser:
         if fhat is not None and st[L.t_det] == st[L.t_det]:  # t_det not nan: detected
             self._estimate_gamma(st, fhat, u_ref, instrument)
             st[L.gamma_hat] = st[L.gamma] * st[L.alarm]  # reported for isolated actuators only
+            st[L.gamma_std] = np.where(st[L.alarm] > 0, st[L.gamma_std], GAMMA_STD_UNKNOWN)
         st[L.k] += 1.0
         return st
 
@@ -356,7 +373,10 @@ class Diagnoser:
                 st[L.t_det] = t
             for i in newly:  # the gamma estimation window of actuator i restarts at its alarm
                 st[L.t_alarm.start + i] = t
-                st[L.S_fu.start + i] = st[L.S_uu.start + i] = st[L.S_w.start + i] = 0.0
+                for part in ("S_fu", "S_uu", "S_w", "B_fz", "B_uz", "B_k", "V_aa", "V_ac", "V_cc", "B_n",
+                             "P_fz", "P_uz", "W_aa", "W_ac", "W_cc"):
+                    st[getattr(L, part).start + i] = 0.0
+                st[L.gamma_std.start + i] = GAMMA_STD_UNKNOWN
 
     def _discrete_fault(self, st: np.ndarray, state: np.ndarray):
         """Eq. (22) on the ZOH model: the step map's ``fhat`` rows, valid from the second sample.
@@ -398,26 +418,67 @@ class Diagnoser:
         return fhat, u_ref
 
     def _estimate_gamma(self, st, fhat, u_ref, instrument) -> None:
-        """Eq. (24) corrected: ``gamma = -S(f z) / S(u z)`` over an exponential window (plain floats)."""
+        """Eq. (24) corrected: ``gamma = -S(f z) / S(u z)`` over an exponential window (plain floats).
+
+        Its standard error by batch means (``gamma_std``): the window's sums
+        split into batches of ``gamma_batch``; with ``A_b, C_b`` a batch's sums
+        of ``f z`` and ``u z``, ``gamma - gamma_hat = -sum(eps z) / S(u z)`` and
+        ``X_b = sum_b eps z = A_b + gamma_hat C_b``, so, with the batches
+        longer than the noise's correlation time (only neighbours correlated:
+        the fault-estimate noise is a difference of samples, so neighbouring
+        batch sums are negatively correlated, a one-lag Newey-West term)
+        ``var = [sum_b lam^(2 age_b) X_b^2 + 2 sum_b lam^(2 age_b - 1) X_b X_(b-1)] / S(u z)^2``,
+        kept as discounted sums of the products of ``A, C``.  Unknown (:data:`GAMMA_STD_UNKNOWN`) before
+        :data:`MIN_BATCHES` complete batches.
+        """
         L, c, ag = self.layout, self.config, self._alpha_g
         f, ur, z = fhat.tolist(), u_ref.tolist(), instrument.tolist()
         s_fz, s_uz, gamma = st[L.S_fu].tolist(), st[L.S_uu].tolist(), st[L.gamma].tolist()
         weight = st[L.S_w].tolist()  # each window's total weight (windows restart at their own alarm)
-        u2 = c.u_min ** 2
+        bf, bu, bk = st[L.B_fz].tolist(), st[L.B_uz].tolist(), st[L.B_k].tolist()
+        vaa, vac, vcc, bn = st[L.V_aa].tolist(), st[L.V_ac].tolist(), st[L.V_cc].tolist(), st[L.B_n].tolist()
+        pf, pu = st[L.P_fz].tolist(), st[L.P_uz].tolist()
+        waa, wac, wcc = st[L.W_aa].tolist(), st[L.W_ac].tolist(), st[L.W_cc].tolist()
+        lam1 = self._alpha_g ** self._batch
+        std = st[L.gamma_std].tolist()
+        u2, lam2 = c.u_min ** 2, self._lam2
         for i in range(len(f)):
             weight[i] = ag * weight[i] + 1.0
-            s_fz[i] = ag * s_fz[i] + f[i] * z[i]
-            s_uz[i] = ag * s_uz[i] + ur[i] * z[i]
+            fz, uz = f[i] * z[i], ur[i] * z[i]
+            s_fz[i] = ag * s_fz[i] + fz
+            s_uz[i] = ag * s_uz[i] + uz
             if s_uz[i] > weight[i] * u2:  # guard: mean of u z over the window above u_min^2
                 gamma[i] = min(max(-s_fz[i] / s_uz[i], 0.0), c.gamma_max)
+            bf[i] += fz
+            bu[i] += uz
+            bk[i] += 1.0
+            if bk[i] >= self._batch:  # a batch is complete: into the discounted sums
+                vaa[i] = lam2 * vaa[i] + bf[i] * bf[i]
+                vac[i] = lam2 * vac[i] + bf[i] * bu[i]
+                vcc[i] = lam2 * vcc[i] + bu[i] * bu[i]
+                waa[i] = lam2 * waa[i] + lam1 * bf[i] * pf[i]
+                wac[i] = lam2 * wac[i] + lam1 * (bf[i] * pu[i] + bu[i] * pf[i])
+                wcc[i] = lam2 * wcc[i] + lam1 * bu[i] * pu[i]
+                bn[i] += 1.0
+                pf[i], pu[i] = bf[i], bu[i]
+                bf[i] = bu[i] = bk[i] = 0.0
+                g = gamma[i]
+                v0 = vaa[i] + 2.0 * g * vac[i] + g * g * vcc[i]
+                # floor: a sampling-noise-negative lag term must not claim certainty
+                var = max(v0 + 2.0 * (waa[i] + g * wac[i] + g * g * wcc[i]), VAR_FLOOR * v0, 0.0)
+                std[i] = (np.sqrt(var) / s_uz[i] if bn[i] >= MIN_BATCHES and s_uz[i] > weight[i] * u2
+                          else GAMMA_STD_UNKNOWN)
         st[L.S_fu], st[L.S_uu], st[L.S_w], st[L.gamma] = s_fz, s_uz, weight, gamma
+        st[L.B_fz], st[L.B_uz], st[L.B_k] = bf, bu, bk
+        st[L.V_aa], st[L.V_ac], st[L.V_cc], st[L.B_n], st[L.gamma_std] = vaa, vac, vcc, bn, std
+        st[L.P_fz], st[L.P_uz], st[L.W_aa], st[L.W_ac], st[L.W_cc] = pf, pu, waa, wac, wcc
 
     def outputs(self, st: np.ndarray) -> DiagnosisOutputs:
         """Outputs of a state after a step (residuals, alarms and ``xhat`` are those of t_k)."""
         L, s = self.layout, self.system
         return DiagnosisOutputs(st[L.residuals].reshape(s.p, s.m).copy(), st[L.norm_f].copy(), st[L.alarm].copy(),
                                 int(st[L.isolated]), float(st[L.t_det]), st[L.t_alarm].copy(), st[L.xhat].copy(), st[L.fhat].copy(),
-                                st[L.gamma_hat].copy())
+                                st[L.gamma_hat].copy(), st[L.gamma_std].copy())
 
     def detection_time(self, st: np.ndarray) -> float:
         """Time of the first alarm (nan before)."""

@@ -26,7 +26,7 @@ from .lti import LTISystem, ModelError, as_matrix
 __all__ = ["PAPER_KN", "PAPER_E", "ReferenceModel", "PimDesign", "Reconfiguration", "reconfigure",
            "paper_reference_model", "nominal_gains", "ActivationConfig", "Activation", "ACTIVATION_TESTS",
            "ACTIVATION_CODES",
-           "Accommodator"]
+           "Accommodator", "confidence_quantile"]
 
 PAPER_KN = paper.KN  # eq. (28)
 PAPER_E = paper.E  # G_n e of eq. (28)
@@ -151,7 +151,7 @@ class PimDesign:
                                self.refusal(gamma) or "ok")
 
 
-ACTIVATION_TESTS = ("settled", "oracle", "immediate", "never")
+ACTIVATION_TESTS = ("settled", "oracle", "immediate", "never", "confident")
 #: Integer code of each activation test (its index): the FMU parameter ``activation_test``.
 ACTIVATION_CODES = {name: code for code, name in enumerate(ACTIVATION_TESTS)}
 
@@ -170,6 +170,11 @@ class ActivationConfig:
       * ``'oracle'`` (simulation only, the paper's test): ``|gamma - gamma_hat|
         <= delta_th`` on the isolated actuator; needs the true gamma.
       * ``'immediate'``: at isolation; ``'never'``: no accommodation.
+      * ``'confident'`` (online): ``gamma_hat`` is known within ``tolerance``
+        (relative) with probability ``confidence``: ``z gamma_std <= tolerance
+        gamma_hat`` with ``z`` the two-sided normal quantile of ``confidence``
+        and ``gamma_std`` the estimator's own standard error (batch means,
+        :class:`~.diagnosis.Diagnoser`), and ``gamma_hat >= gamma_min``.
     """
 
     test: str = "settled"
@@ -177,14 +182,25 @@ class ActivationConfig:
     delta_settle: float = 1e-3
     window: float = 0.05
     gamma_min: float = 0.01
+    tolerance: float = 0.05
+    confidence: float = 0.99
 
     def __post_init__(self) -> None:
+        if not (0 < self.confidence < 1):
+            raise ModelError(f"activation confidence = {self.confidence} must be in (0, 1)")
         if self.test not in ACTIVATION_TESTS:
             raise ModelError(f"activation test {self.test!r} must be one of {ACTIVATION_TESTS}")
-        for name in ("delta_th", "delta_settle", "window", "gamma_min"):
+        for name in ("delta_th", "delta_settle", "window", "gamma_min", "tolerance"):
             v = getattr(self, name)
             if not (v >= 0 and np.isfinite(v)):
                 raise ModelError(f"activation {name} = {v} must be finite and >= 0")
+
+
+def confidence_quantile(confidence: float) -> float:
+    """Two-sided standard normal quantile: ``P(|N(0, 1)| <= z) = confidence``."""
+    from scipy.stats import norm
+
+    return float(norm.isf((1.0 - confidence) / 2.0))
 
 
 @dataclass
@@ -212,6 +228,7 @@ class Activation:
         self.layout = Layout([("active", None), ("t_act", None), ("active_i", self.p), ("t_act_i", self.p),
                               ("count", self.p), ("widx", None), ("ring", self.nwin * self.p)])
         self.state_size = self.layout.size
+        self.z = confidence_quantile(self.config.confidence)
 
     def initial_state(self) -> np.ndarray:
         st = np.zeros(self.state_size)
@@ -220,14 +237,14 @@ class Activation:
         return st
 
     def step(self, st: np.ndarray, t: float, gamma_hat: np.ndarray, isolated: np.ndarray,
-             gamma_true: np.ndarray | None = None) -> np.ndarray:
+             gamma_true: np.ndarray | None = None, gamma_std: np.ndarray | None = None) -> np.ndarray:
         """Update with the inputs at ``t``; once active an actuator stays active (latched).  Pure."""
         st = st.copy()
-        self.update(st, t, gamma_hat, isolated, gamma_true)
+        self.update(st, t, gamma_hat, isolated, gamma_true, gamma_std)
         return st
 
     def update(self, st: np.ndarray, t: float, gamma_hat: np.ndarray, isolated: np.ndarray,
-               gamma_true: np.ndarray | None = None) -> None:
+               gamma_true: np.ndarray | None = None, gamma_std: np.ndarray | None = None) -> None:
         """:meth:`step` in place on ``st`` (for a caller that owns a fresh copy)."""
         c, L = self.config, self.layout
         if c.test == "never":
@@ -251,6 +268,10 @@ class Activation:
             for i in np.flatnonzero(iso & (count >= self.nwin)):
                 col = ring[:, i]
                 fire[i] = col.max() - col.min() <= c.delta_settle and g[i] >= c.gamma_min
+        elif c.test == "confident":
+            if gamma_std is None:
+                raise ModelError("the confident activation test needs gamma_std")
+            fire = iso & (self.z * np.asarray(gamma_std, float) <= c.tolerance * g) & (g >= c.gamma_min)
         else:  # oracle
             if gamma_true is None:
                 raise ModelError("the oracle activation test needs the true gamma")
@@ -322,11 +343,11 @@ class Accommodator:
         return int(st[self.layout.refusals])
 
     def step(self, st: np.ndarray, t: float, gamma_hat: np.ndarray, isolated: np.ndarray,
-             gamma_true: np.ndarray | None = None) -> np.ndarray:
+             gamma_true: np.ndarray | None = None, gamma_std: np.ndarray | None = None) -> np.ndarray:
         """Update activation and, once active, the gains from ``gamma_hat`` at ``t`` (pure)."""
         L = self.layout
         new = st.copy()
-        self._act.update(new[L.activation], t, gamma_hat, isolated, gamma_true)
+        self._act.update(new[L.activation], t, gamma_hat, isolated, gamma_true, gamma_std)
         if new[self._active]:
             g = gamma_hat * new[self._active_i]  # accommodated actuators only, each from its own activation
             if self.design.refusal(g) is None:

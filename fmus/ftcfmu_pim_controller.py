@@ -22,7 +22,8 @@ N, P = _VTOL.n, _VTOL.p
 Q = P  # reference inputs e (N = B by default)
 _TEST_DOC = {"settled": "settled gamma_hat (online)",
              "oracle": "oracle |gamma_true - gamma_hat| <= delta_th (simulation only)",
-             "immediate": "immediately at isolation", "never": "never"}
+             "immediate": "immediately at isolation", "never": "never",
+             "confident": "gamma_hat known within tolerance with the given confidence (online)"}
 _DEFAULT = ActivationConfig()  # the core's defaults are the start values
 
 
@@ -49,6 +50,9 @@ class PimController(FtcSlave):
         self.delta_settle = _DEFAULT.delta_settle
         self.window = _DEFAULT.window
         self.gamma_min = _DEFAULT.gamma_min
+        self.tolerance = _DEFAULT.tolerance
+        self.confidence = _DEFAULT.confidence
+        self.gamma_std = np.ones(P)
         self.h = paper.H
         self.x_hat = np.zeros(N)
         self.gamma_hat = np.zeros(P)
@@ -81,6 +85,10 @@ class PimController(FtcSlave):
         real(self, "window", causality="parameter", unit="s", description="settled test window length")
         real(self, "gamma_min", causality="parameter", unit="1",
              description="settled test: minimum gamma_hat of the isolated actuators")
+        real(self, "tolerance", causality="parameter", unit="1",
+             description="confident test: relative tolerance on gamma_hat")
+        real(self, "confidence", causality="parameter", unit="1",
+             description="confident test: probability that gamma is within the tolerance, in (0, 1)")
         real(self, "h", causality="parameter", unit="s",
              description="sampling period (the activation window counts samples of h); every "
                          "communication step must equal it")
@@ -90,6 +98,8 @@ class PimController(FtcSlave):
                     description=[f"loss-of-effectiveness estimate of actuator {i + 1}" for i in range(P)])
         real_vector(self, "alarm", "alarm", causality="input",
                     description=[f"isolation signal of actuator {i + 1} (> 0.5 = faulty)" for i in range(P)])
+        real_vector(self, "gamma_std", "gamma_std", causality="input", unit="1",
+                    description=[f"standard error of gamma_hat[{i + 1}] (confident test)" for i in range(P)])
         real_vector(self, "gamma_true", "gamma_true", causality="input", unit="1",
                     description=[f"true loss of effectiveness of actuator {i + 1} (oracle test only)"
                                  for i in range(P)])
@@ -138,7 +148,8 @@ class PimController(FtcSlave):
             design = PimDesign(system, ref, self.e.copy())
             act = ActivationConfig(test=ACTIVATION_TESTS[code], delta_th=float(self.delta_th),
                                    delta_settle=float(self.delta_settle), window=float(self.window),
-                                   gamma_min=float(self.gamma_min))
+                                   gamma_min=float(self.gamma_min), tolerance=float(self.tolerance),
+                                   confidence=float(self.confidence))
             self.ctrl = Accommodator(design, act, float(self.h))
         except ModelError as exc:
             raise self.config_error(f"controller parameters: {exc}") from None
@@ -151,6 +162,6 @@ class PimController(FtcSlave):
         if not self.step_size_ok(step_size, self.h, "sampling period"):
             return False
         self.cstate = self.ctrl.step(self.cstate, current_time, self.gamma_hat, self.alarm,
-                                     self.gamma_true if self._oracle else None)
+                                     self.gamma_true if self._oracle else None, self.gamma_std)
         self._stale = True
         return True

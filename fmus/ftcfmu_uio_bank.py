@@ -22,7 +22,7 @@ from dataclasses import replace
 import numpy as np
 
 from ftcfmu.components import paper
-from ftcfmu.components.diagnosis import ESTIMATOR_CODES, SAMPLED_ESTIMATORS, Diagnoser, DiagnoserConfig
+from ftcfmu.components.diagnosis import GAMMA_STD_UNKNOWN, ESTIMATOR_CODES, SAMPLED_ESTIMATORS, Diagnoser, DiagnoserConfig
 from ftcfmu.components.lti import LTISystem, ModelError
 from ftcfmu.components.uio import UIOExistenceError, default_poles
 from ftcfmu.fmus.fmi_support import FtcSlave, integer, real, real_element, real_matrix, real_vector
@@ -71,6 +71,8 @@ class UioBank(FtcSlave):
         self.alarm_time = np.full(P, -1.0)
         self.f_hat = np.zeros(P)
         self.gamma_hat = np.zeros(P)
+        self.gamma_std = np.full(P, GAMMA_STD_UNKNOWN)
+        self.gamma_batch = d.gamma_batch
         self.dstate = None
         self.diag = None
 
@@ -102,6 +104,8 @@ class UioBank(FtcSlave):
              description="window time constant of the gamma least squares (0 = instantaneous ratio)")
         real(self, "u_min", causality="parameter",
              description="gamma estimate held while the mean of u^2 over the window is below u_min^2")
+        real(self, "gamma_batch", causality="parameter", unit="s",
+             description="batch length of the batch-means standard error gamma_std")
         real(self, "gamma_max", causality="parameter", unit="1",
              description="upper clip of gamma_hat, in [0, 1)")
         integer(self, "disturbance_order", causality="parameter",
@@ -136,6 +140,9 @@ class UioBank(FtcSlave):
         real_vector(self, "gamma_hat", "gamma_hat", causality="output", unit="1", depends_on=(),
                     description=[f"loss-of-effectiveness estimate of actuator {i + 1} (isolated actuators "
                                  "only, else 0)" for i in range(P)])
+        real_vector(self, "gamma_std", "gamma_std", causality="output", unit="1", depends_on=(),
+                    description=[f"standard error of gamma_hat[{i + 1}] (batch means; {GAMMA_STD_UNKNOWN:g} "
+                                 "before it is known)" for i in range(P)])
 
         self.bind_buffer()
 
@@ -163,7 +170,7 @@ class UioBank(FtcSlave):
                                   hold_time=float(self.hold_time), residual_tau=float(self.residual_tau),
                                   method=_CODES[code], tau=float(self.tau),
                                   tau_gamma=float(self.tau_gamma), u_min=float(self.u_min),
-                                  gamma_max=float(self.gamma_max),
+                                  gamma_max=float(self.gamma_max), gamma_batch=float(self.gamma_batch),
                                   disturbance_order=int(self.disturbance_order))
         except ModelError as exc:
             raise self.config_error(f"diagnoser parameters: {exc}") from None
@@ -190,6 +197,7 @@ class UioBank(FtcSlave):
         self.alarm[:] = st[lay.alarm]
         self.f_hat[:] = st[lay.fhat]
         self.gamma_hat[:] = st[lay.gamma_hat]
+        self.gamma_std[:] = st[lay.gamma_std]
         t_det = st[lay.t_det]
         self.status[:] = st[lay.isolated], (-1.0 if t_det != t_det else t_det)  # nan: not detected
         ta = st[lay.t_alarm]

@@ -32,8 +32,10 @@ from .system import ALGORITHMS, System, SystemFileError
 
 __all__ = ["main", "CliError"]
 
-#: Options with noise: unset filter options take these (else the Scenario defaults).
-NOISY_DEFAULTS = {"residual_tau": 0.01, "tau_gamma": 0.2, "delta_settle": 0.02}
+#: Options with noise: unset filter options take these (else the Scenario defaults).  The
+#: confident activation with a 1 s IV window: 20 seeds at std 1e-3 (benchmarks/noise_study.py),
+#: final max |x - x_disturbed| median 9.7e-3 against 0.16 with the settled test (tau_gamma 0.2).
+NOISY_DEFAULTS = {"residual_tau": 0.01, "tau_gamma": 1.0, "delta_settle": 0.02, "activation": "confident"}
 
 
 class CliError(Exception):
@@ -83,7 +85,12 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--noise-std", type=float, help="measurement noise std on every output (default 0)")
     c.add_argument("--seed", type=int, help="noise seed (default 0)")
     c.add_argument("--estimator", help="fault estimator: discrete (default) | filtered")
-    c.add_argument("--activation", help="settled (default) | oracle | immediate | never")
+    c.add_argument("--activation", help="settled (default; confident with noise) | confident | oracle | immediate | "
+                                        "never")
+    c.add_argument("--tolerance", type=float,
+                   help=f"confident test: relative tolerance on gamma_hat (default {d.tolerance})")
+    c.add_argument("--confidence", type=float,
+                   help=f"confident test: probability of being within the tolerance (default {d.confidence})")
     c.add_argument("--delta-th", type=float, help=f"oracle threshold on |gamma - gamma_hat| (default {d.delta_th})")
     c.add_argument("--delta-settle", type=float,
                    help=f"settled test: max spread of gamma_hat (default {d.delta_settle}; {NOISY_DEFAULTS['delta_settle']} with noise)")
@@ -120,7 +127,7 @@ def _parser() -> argparse.ArgumentParser:
 #: ``run`` options that only the case study reads (dest names).
 CASE_OPTIONS = ("fmu_dir", "actuator", "magnitude", "onset", "ramp", "no_disturbance", "noise_std", "seed",
                 "estimator", "activation", "delta_th", "delta_settle", "window", "threshold", "threshold_mode",
-                "false_alarms_per_hour", "hold_time", "residual_tau", "tau_gamma")
+                "false_alarms_per_hour", "hold_time", "residual_tau", "tau_gamma", "tolerance", "confidence")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -140,7 +147,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
     fields = ("noise_std", "seed", "stop", "step", "estimator", "activation", "delta_th",
               "delta_settle", "window", "hold_time", "residual_tau", "tau_gamma", "algorithm",
-              "false_alarms_per_hour")
+              "false_alarms_per_hour", "tolerance", "confidence")
     return Scenario(actuators=tuple(args.actuator or d.actuators), magnitude=tuple(args.magnitude or d.magnitude),
                     onset=per_actuator("onset"), ramp=per_actuator("ramp"),
                     disturbance=not args.no_disturbance, threshold=args.threshold,

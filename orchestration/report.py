@@ -24,7 +24,7 @@ from ftcfmu.components.closed_loop import settling_time
 
 from .scenario import N_U, N_X, N_Y, Scenario
 
-__all__ = ["format_table", "readme_table", "summarize"]
+__all__ = ["fault_table", "format_table", "readme_table", "summarize"]
 
 
 def _cols(res: np.ndarray, name: str, n: int) -> np.ndarray:
@@ -178,18 +178,43 @@ def readme_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def fault_table(summaries: Sequence[dict]) -> str:
+    """The README's multi-fault table (Markdown): one row per faulty actuator of each ``summary.json``."""
+    lines = ["| run | actuator (γ, onset) | detected | γ̂ final | γ̂ in the 1 % band | accommodated | "
+             "max \\|x - x_disturbed\\| at stop |", "|---|---|---|---|---|---|---|"]
+    for s in summaries:
+        st = s["settings"]
+        label = " ".join(f"--actuator {a}" for a in st["actuators"]) + " " + " ".join(
+            f"--magnitude {m:g}" for m in st["magnitude"]) + " " + " ".join(f"--onset {t:g}" for t in st["onset"])
+        for r in s["per_actuator"]:
+            det, settle, act = r["detection_delay_s"], r["gamma_settling_after_fault_s"], r["activation_after_fault_s"]
+            lines.append(
+                f"| `{label}` | {r['actuator']} ({r['gamma_true']:g}, {r['onset_s']:g} s) | "
+                + ("none" if det is None else f"{det * 1e3:.3g} ms after its onset") + " | "
+                + f"{r['gamma_hat_final']:.4g} | " + ("none" if settle is None else f"{settle * 1e3:.3g} ms") + " | "
+                + ("none" if act is None else f"{act * 1e3:.3g} ms after its onset") + f" | {_g(s['tracking_error_final'])} |")
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m ftcfmu.orchestration.report --readme-table SUMMARY.json``: print the README table."""
+    """``python -m ftcfmu.orchestration.report --readme-table SUMMARY.json``: print the README table.
+
+    ``--fault-table A.json [B.json ...]`` prints the multi-fault table instead.
+    """
     ap = argparse.ArgumentParser(prog="python -m ftcfmu.orchestration.report",
                                  description="Print the README's summary table from a summary.json.")
-    ap.add_argument("--readme-table", metavar="SUMMARY_JSON", required=True, type=Path)
+    g = ap.add_mutually_exclusive_group(required=True)
+    g.add_argument("--readme-table", metavar="SUMMARY_JSON", type=Path)
+    g.add_argument("--fault-table", metavar="SUMMARY_JSON", type=Path, nargs="+")
     args = ap.parse_args(argv)
-    try:
-        summary = json.loads(args.readme_table.read_text())
-    except (OSError, ValueError) as e:
-        print(f"{ap.prog}: error: {args.readme_table}: {e}", file=sys.stderr)
-        return 2
-    print(readme_table(summary))
+    summaries = []
+    for path in args.fault_table or [args.readme_table]:
+        try:
+            summaries.append(json.loads(path.read_text()))
+        except (OSError, ValueError) as e:
+            print(f"{ap.prog}: error: {path}: {e}", file=sys.stderr)
+            return 2
+    print(fault_table(summaries) if args.fault_table else readme_table(summaries[0]))
     return 0
 
 

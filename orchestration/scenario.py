@@ -67,6 +67,8 @@ class Scenario:
     delta_th: float = ActivationConfig.delta_th
     delta_settle: float = ActivationConfig.delta_settle
     window: float = ActivationConfig.window
+    tolerance: float = ActivationConfig.tolerance
+    confidence: float = ActivationConfig.confidence
     threshold: float | None = None  # a fixed threshold (implies threshold_mode 'fixed')
     threshold_mode: str | None = None  # designed | calibrated | fixed; None: see :attr:`thresholds_by`
     false_alarms_per_hour: float = DEFAULT_FALSE_ALARMS_PER_HOUR  # design rate of the 'designed' mode
@@ -104,7 +106,7 @@ class Scenario:
                       noise_std=self.noise_std, disturbance_onset=self.disturbance_onset,
                       delta_th=self.delta_th, delta_settle=self.delta_settle, window=self.window,
                       hold_time=self.hold_time, residual_tau=self.residual_tau, tau_gamma=self.tau_gamma,
-                      calibration_factor=self.calibration_factor)
+                      calibration_factor=self.calibration_factor, tolerance=self.tolerance)
         if self.threshold is not None:
             finite["threshold"] = self.threshold
         for k, v in finite.items():
@@ -121,7 +123,9 @@ class Scenario:
             raise ScenarioError(f"estimator {self.estimator!r} must be one of {sorted(SAMPLED_ESTIMATORS)}")
         if self.activation not in ACTIVATION_CODES:
             raise ScenarioError(f"activation {self.activation!r} must be one of {sorted(ACTIVATION_CODES)}")
-        for k in ("delta_th", "delta_settle", "window", "hold_time", "residual_tau", "tau_gamma"):
+        if not 0 < self.confidence < 1:
+            raise ScenarioError(f"--confidence = {self.confidence} must be in (0, 1)")
+        for k in ("delta_th", "delta_settle", "window", "hold_time", "residual_tau", "tau_gamma", "tolerance"):
             if not (getattr(self, k) >= 0):
                 raise ScenarioError(f"{k} = {getattr(self, k)} must be >= 0")
         if self.threshold is not None and not (self.threshold >= 0):
@@ -185,6 +189,7 @@ CONNECTIONS = (
     + [f"uio.x_hat[{i}] -> ctrl.x_hat[{i}]" for i in range(1, N_X + 1)]
     + [f"uio.gamma_hat[{j}] -> ctrl.gamma_hat[{j}]" for j in range(1, N_U + 1)]
     + [f"uio.alarm[{j}] -> ctrl.alarm[{j}]" for j in range(1, N_U + 1)]
+    + [f"uio.gamma_std[{j}] -> ctrl.gamma_std[{j}]" for j in range(1, N_U + 1)]
     + [f"plant.gamma[{j}] -> ctrl.gamma_true[{j}]" for j in range(1, N_U + 1)]
     + [f"ctrl.u[{j}] -> plant.u[{j}]" for j in range(1, N_U + 1)]
     + [f"ctrl.u[{j}] -> uio.u[{j}]" for j in range(1, N_U + 1)]
@@ -224,6 +229,7 @@ def scenario_system(sc: Scenario, variant: str, fmu_dir: str | Path = "fmus",
            "hold_time": sc.hold_time, "residual_tau": sc.residual_tau, "tau_gamma": sc.tau_gamma,
            "estimator": ESTIMATOR_CODES[sc.estimator]}
     ctrl = {"h": sc.step, "activation_test": ACTIVATION_CODES[act], "delta_th": sc.delta_th,
-            "delta_settle": sc.delta_settle, "window": sc.window}
+            "delta_settle": sc.delta_settle, "window": sc.window, "tolerance": sc.tolerance,
+            "confidence": sc.confidence}
     system = default_system(fmu_dir).with_parameters({"plant": plant, "uio": uio, "ctrl": ctrl})
     return system.with_experiment(start=sc.start, stop=sc.stop, step=sc.step, algorithm=sc.algorithm)

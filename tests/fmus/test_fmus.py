@@ -400,7 +400,8 @@ def run_failing(unzipdir: str, start: dict, mode: str = "init") -> dict:
     ("VtolPlant", {"A[2,3]": "nan"}, "parameter A[2,3] = nan is not finite"),
     ("UioBank", {"estimator": 5}, "estimator = 5 must be 0 (discrete) or 1 (filtered)"),
     ("UioBank", {"gamma_max": 1.0}, "gamma_max = 1.0 must be in [0, 1)"),
-    ("PimController", {"activation_test": 4}, "activation_test = 4 must be"),
+    ("PimController", {"activation_test": 5}, "activation_test = 5 must be"),
+    ("PimController", {"confidence": 1.0}, "confidence = 1.0 must be in (0, 1)"),
     ("PimController", {"Kn[1,2]": "nan"}, "parameter Kn[1,2] = nan is not finite"),
 ])
 def test_bad_parameter_fails_with_named_variable(unzipped, name, start, expected):

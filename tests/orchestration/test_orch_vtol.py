@@ -97,7 +97,7 @@ def test_swap_controller_for_plain_state_feedback(built_fmus, fmus):
               **{f"g_{i + 1}": float(PAPER_E[i]) for i in range(2)}}
     mapping = {**{f"ctrl.x_hat[{i + 1}]": f"ctrl.xh_{i + 1}" for i in range(4)},
                **{f"ctrl.u[{j + 1}]": f"ctrl.cmd_{j + 1}" for j in range(2)}}
-    drop = {f"ctrl.{v}[{j + 1}]" for v in ("gamma_hat", "alarm", "gamma_true") for j in range(2)}
+    drop = {f"ctrl.{v}[{j + 1}]" for v in ("gamma_hat", "alarm", "gamma_std", "gamma_true") for j in range(2)}
     swapped = _rename(ours.with_component("ctrl", fmu=fmus["ftcfix_vtolfb"], parameters=params), mapping, drop)
     compare = ["plant.x[1]", "plant.x[2]", "plant.x[3]", "plant.x[4]", "uio.gamma_hat[2]"]
     a = run(ours.with_record(compare))
