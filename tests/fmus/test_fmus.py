@@ -37,6 +37,7 @@ XH = [f"x_hat[{i}]" for i in range(1, 5)]
 GH = ["gamma_hat[1]", "gamma_hat[2]"]
 AL = ["alarm[1]", "alarm[2]"]
 GT = ["gamma_true[1]", "gamma_true[2]"]
+GS = ["gamma_std[1]", "gamma_std[2]"]
 
 
 # --------------------------------------------------------------------------- core references
@@ -253,21 +254,22 @@ def test_bank_matches_core(bank_fmpy, loop):
 def controller_inputs(loop, oracle: bool) -> np.ndarray:
     """Inputs at t_k as in the loop: diagnoser outputs of step k - 1 (zeros at k = 0)."""
     prev = lambda a: np.vstack([np.zeros((1, a.shape[1])), a[:-1]])  # noqa: E731
-    return np.hstack([loop.xhat, prev(loop.gamma_hat), prev(loop.alarms), loop.gamma])
+    return np.hstack([loop.xhat, prev(loop.gamma_hat), prev(loop.alarms), loop.gamma, prev(loop.gamma_std)])
 
 
-@pytest.mark.parametrize("test,code", [("settled", 0), ("oracle", 1)])
+@pytest.mark.parametrize("test,code", [("settled", 0), ("oracle", 1), ("confident", 4)])
 def test_controller_matches_core(unzipped, loop, test, code):
     inp = controller_inputs(loop, test == "oracle")
     res = simulate_fmu(unzipped["PimController"], stop_time=STOP, step_size=H, output_interval=H,
-                       start_values={"activation_test": code}, input=signal(XH + GH + AL + GT, inp),
+                       start_values={"activation_test": code}, input=signal(XH + GH + AL + GT + GS, inp),
                        output=U + ["mode", "activation_time", "refusals", "accommodation_time[1]",
                                    "accommodation_time[2]"])
     c = paper_controller(test)
     cs = c.initial_state()
     u_ref, mode_ref = [c.control(cs, inp[0, :4])], [c.active(cs)]
     for k in range(len(loop.t) - 1):
-        cs = c.step(cs, loop.t[k], inp[k, 4:6], inp[k, 6:8], inp[k, 8:10] if test == "oracle" else None)
+        cs = c.step(cs, loop.t[k], inp[k, 4:6], inp[k, 6:8], inp[k, 8:10] if test == "oracle" else None,
+                    inp[k, 10:12])
         u_ref.append(c.control(cs, inp[k, :4]))  # after the step the input is still x_hat_k
         mode_ref.append(c.active(cs))
     np.testing.assert_allclose(columns(res, U), u_ref, rtol=0, atol=ATOL)
@@ -312,7 +314,7 @@ def _run_ctrl(loop):
     def run(s, vr, k0, k1):
         out = []
         for k in range(k0, k1):
-            setr(s, vr, XH + GH + AL + GT, inp[k])
+            setr(s, vr, XH + GH + AL + GT + GS, inp[k])
             step(s, k)
             out.append(getr(s, vr, U + ["mode", "activation_time", "refusals"]))
         return np.array(out)
@@ -452,10 +454,10 @@ def test_libcosim_matches_fmpy(built_fmus, loop, plant_fmpy, bank_fmpy):
     # controller
     inp = controller_inputs(loop, False)
     rows = step_fmu_in_libcosim(built_fmus["PimController"],
-                                {nm: fn(inp, j) for j, nm in enumerate(XH + GH + AL + GT)},
+                                {nm: fn(inp, j) for j, nm in enumerate(XH + GH + AL + GT + GS)},
                                 {}, STOP, H, U + ["mode", "activation_time"])
     ref = simulate_fmu(str(built_fmus["PimController"]), stop_time=STOP, step_size=H, output_interval=H,
-                       input=signal(XH + GH + AL + GT, inp), output=U + ["mode", "activation_time"])
+                       input=signal(XH + GH + AL + GT + GS, inp), output=U + ["mode", "activation_time"])
     np.testing.assert_allclose(rows[:, 1:], columns(ref, U + ["mode", "activation_time"])[1:], rtol=0, atol=ATOL)
 
 
