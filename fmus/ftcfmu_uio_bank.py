@@ -9,7 +9,7 @@ core).  At a communication point ``t_k`` with inputs ``y_k`` (measurement) and
   feedthrough on ``y``;
 * ``do_step`` runs ``Diagnoser.step`` (residual evaluation and alarms of
   ``t_k``, fault estimate, gamma estimate, observer update to ``k + 1``) and
-  stores ``r_norm``, ``alarm``, ``isolated``, ``detection_time``, ``f_hat``,
+  stores ``r_norm``, ``alarm``, ``isolated``, ``detection_time``, ``alarm_time``, ``f_hat``,
   ``gamma_hat``: these change only in ``do_step`` (no direct feedthrough).
 
 The observers are designed for the sampling period ``h``; a communication step
@@ -22,7 +22,7 @@ from dataclasses import replace
 import numpy as np
 
 from ftcfmu.components import paper
-from ftcfmu.components.diagnosis import ESTIMATOR_CODES, SAMPLED_ESTIMATORS, Diagnoser, DiagnoserConfig
+from ftcfmu.components.diagnosis import GAMMA_STD_UNKNOWN, ESTIMATOR_CODES, SAMPLED_ESTIMATORS, Diagnoser, DiagnoserConfig
 from ftcfmu.components.lti import LTISystem, ModelError
 from ftcfmu.components.uio import UIOExistenceError, default_poles
 from ftcfmu.fmus.fmi_support import FtcSlave, integer, real, real_element, real_matrix, real_vector
@@ -68,8 +68,11 @@ class UioBank(FtcSlave):
         self.r_norm = np.zeros(P)
         self.alarm = np.zeros(P)
         self.status = np.array([0.0, -1.0])  # isolated, detection_time
+        self.alarm_time = np.full(P, -1.0)
         self.f_hat = np.zeros(P)
         self.gamma_hat = np.zeros(P)
+        self.gamma_std = np.full(P, GAMMA_STD_UNKNOWN)
+        self.gamma_batch = d.gamma_batch
         self.dstate = None
         self.diag = None
 
@@ -101,6 +104,8 @@ class UioBank(FtcSlave):
              description="window time constant of the gamma least squares (0 = instantaneous ratio)")
         real(self, "u_min", causality="parameter",
              description="gamma estimate held while the mean of u^2 over the window is below u_min^2")
+        real(self, "gamma_batch", causality="parameter", unit="s",
+             description="batch length of the batch-means standard error gamma_std")
         real(self, "gamma_max", causality="parameter", unit="1",
              description="upper clip of gamma_hat, in [0, 1)")
         integer(self, "disturbance_order", causality="parameter",
@@ -127,11 +132,17 @@ class UioBank(FtcSlave):
                      description="isolated actuator: 0 = none, i = actuator i, -1 = several")
         real_element(self, "detection_time", "status", 1, causality="output", variability="discrete", unit="s",
                      depends_on=(), description="time of the first alarm (-1 before detection)")
+        real_vector(self, "alarm_time", "alarm_time", causality="output", variability="discrete", unit="s",
+                    depends_on=(), description=[f"time the alarm of UIO{i + 1} latched (-1 before): actuator "
+                                                f"{i + 1}'s detection time" for i in range(P)])
         real_vector(self, "f_hat", "f_hat", causality="output", depends_on=(),
                     description=[f"additive fault estimate of actuator {i + 1} (eq. 22)" for i in range(P)])
         real_vector(self, "gamma_hat", "gamma_hat", causality="output", unit="1", depends_on=(),
                     description=[f"loss-of-effectiveness estimate of actuator {i + 1} (isolated actuators "
                                  "only, else 0)" for i in range(P)])
+        real_vector(self, "gamma_std", "gamma_std", causality="output", unit="1", depends_on=(),
+                    description=[f"standard error of gamma_hat[{i + 1}] (batch means; {GAMMA_STD_UNKNOWN:g} "
+                                 "before it is known)" for i in range(P)])
 
         self.bind_buffer()
 
@@ -159,7 +170,7 @@ class UioBank(FtcSlave):
                                   hold_time=float(self.hold_time), residual_tau=float(self.residual_tau),
                                   method=_CODES[code], tau=float(self.tau),
                                   tau_gamma=float(self.tau_gamma), u_min=float(self.u_min),
-                                  gamma_max=float(self.gamma_max),
+                                  gamma_max=float(self.gamma_max), gamma_batch=float(self.gamma_batch),
                                   disturbance_order=int(self.disturbance_order))
         except ModelError as exc:
             raise self.config_error(f"diagnoser parameters: {exc}") from None
@@ -186,7 +197,10 @@ class UioBank(FtcSlave):
         self.alarm[:] = st[lay.alarm]
         self.f_hat[:] = st[lay.fhat]
         self.gamma_hat[:] = st[lay.gamma_hat]
+        self.gamma_std[:] = st[lay.gamma_std]
         t_det = st[lay.t_det]
         self.status[:] = st[lay.isolated], (-1.0 if t_det != t_det else t_det)  # nan: not detected
+        ta = st[lay.t_alarm]
+        self.alarm_time[:] = np.where(ta == ta, ta, -1.0)
         self._stale = True
         return True

@@ -37,6 +37,7 @@ XH = [f"x_hat[{i}]" for i in range(1, 5)]
 GH = ["gamma_hat[1]", "gamma_hat[2]"]
 AL = ["alarm[1]", "alarm[2]"]
 GT = ["gamma_true[1]", "gamma_true[2]"]
+GS = ["gamma_std[1]", "gamma_std[2]"]
 
 
 # --------------------------------------------------------------------------- core references
@@ -221,7 +222,8 @@ def bank_reference(loop):
 
 
 BANK_OUT = (XH + [f"r{i}[{k}]" for i in (1, 2) for k in range(1, 5)]
-            + ["r_norm[1]", "r_norm[2]"] + AL + ["isolated", "detection_time", "f_hat[1]", "f_hat[2]"] + GH)
+            + ["r_norm[1]", "r_norm[2]"] + AL + ["isolated", "detection_time", "f_hat[1]", "f_hat[2]"] + GH
+            + ["alarm_time[1]", "alarm_time[2]"])
 
 
 @pytest.fixture(scope="module")
@@ -245,25 +247,29 @@ def test_bank_matches_core(bank_fmpy, loop):
                                   [-1.0 if np.isnan(o.detection_time) else o.detection_time for o in outs])
     assert res["detection_time"][-1] == loop.detection_time
     assert np.all(columns(res, AL)[0] == 0) and res["detection_time"][0] == -1.0
+    np.testing.assert_array_equal(columns(res, ["alarm_time[1]", "alarm_time[2]"])[-1],
+                                  np.where(np.isnan(loop.alarm_times), -1.0, loop.alarm_times))
 
 
 def controller_inputs(loop, oracle: bool) -> np.ndarray:
     """Inputs at t_k as in the loop: diagnoser outputs of step k - 1 (zeros at k = 0)."""
     prev = lambda a: np.vstack([np.zeros((1, a.shape[1])), a[:-1]])  # noqa: E731
-    return np.hstack([loop.xhat, prev(loop.gamma_hat), prev(loop.alarms), loop.gamma])
+    return np.hstack([loop.xhat, prev(loop.gamma_hat), prev(loop.alarms), loop.gamma, prev(loop.gamma_std)])
 
 
-@pytest.mark.parametrize("test,code", [("settled", 0), ("oracle", 1)])
+@pytest.mark.parametrize("test,code", [("settled", 0), ("oracle", 1), ("confident", 4)])
 def test_controller_matches_core(unzipped, loop, test, code):
     inp = controller_inputs(loop, test == "oracle")
     res = simulate_fmu(unzipped["PimController"], stop_time=STOP, step_size=H, output_interval=H,
-                       start_values={"activation_test": code}, input=signal(XH + GH + AL + GT, inp),
-                       output=U + ["mode", "activation_time", "refusals"])
+                       start_values={"activation_test": code}, input=signal(XH + GH + AL + GT + GS, inp),
+                       output=U + ["mode", "activation_time", "refusals", "accommodation_time[1]",
+                                   "accommodation_time[2]"])
     c = paper_controller(test)
     cs = c.initial_state()
     u_ref, mode_ref = [c.control(cs, inp[0, :4])], [c.active(cs)]
     for k in range(len(loop.t) - 1):
-        cs = c.step(cs, loop.t[k], inp[k, 4:6], inp[k, 6:8], inp[k, 8:10] if test == "oracle" else None)
+        cs = c.step(cs, loop.t[k], inp[k, 4:6], inp[k, 6:8], inp[k, 8:10] if test == "oracle" else None,
+                    inp[k, 10:12])
         u_ref.append(c.control(cs, inp[k, :4]))  # after the step the input is still x_hat_k
         mode_ref.append(c.active(cs))
     np.testing.assert_allclose(columns(res, U), u_ref, rtol=0, atol=ATOL)
@@ -271,6 +277,10 @@ def test_controller_matches_core(unzipped, loop, test, code):
     t_act = c.activation_time(cs)
     assert np.isfinite(t_act) and res["activation_time"][-1] == t_act
     assert res["activation_time"][0] == -1.0 and res["refusals"][-1] == c.refusals(cs)
+    ta = c.activation_times(cs)
+    np.testing.assert_array_equal(columns(res, ["accommodation_time[1]", "accommodation_time[2]"])[-1],
+                                  np.where(np.isnan(ta), -1.0, ta))
+    assert res["accommodation_time[2]"][-1] == t_act  # the single fault is on actuator 2
     if test == "settled":  # same inputs as the loop: same control and mode as the loop
         np.testing.assert_allclose(columns(res, U)[0], loop.u[0], rtol=0, atol=ATOL)
         np.testing.assert_array_equal(res["mode"], loop.mode)
@@ -304,7 +314,7 @@ def _run_ctrl(loop):
     def run(s, vr, k0, k1):
         out = []
         for k in range(k0, k1):
-            setr(s, vr, XH + GH + AL + GT, inp[k])
+            setr(s, vr, XH + GH + AL + GT + GS, inp[k])
             step(s, k)
             out.append(getr(s, vr, U + ["mode", "activation_time", "refusals"]))
         return np.array(out)
@@ -392,7 +402,8 @@ def run_failing(unzipdir: str, start: dict, mode: str = "init") -> dict:
     ("VtolPlant", {"A[2,3]": "nan"}, "parameter A[2,3] = nan is not finite"),
     ("UioBank", {"estimator": 5}, "estimator = 5 must be 0 (discrete) or 1 (filtered)"),
     ("UioBank", {"gamma_max": 1.0}, "gamma_max = 1.0 must be in [0, 1)"),
-    ("PimController", {"activation_test": 4}, "activation_test = 4 must be"),
+    ("PimController", {"activation_test": 5}, "activation_test = 5 must be"),
+    ("PimController", {"confidence": 1.0}, "confidence = 1.0 must be in (0, 1)"),
     ("PimController", {"Kn[1,2]": "nan"}, "parameter Kn[1,2] = nan is not finite"),
 ])
 def test_bad_parameter_fails_with_named_variable(unzipped, name, start, expected):
@@ -443,10 +454,10 @@ def test_libcosim_matches_fmpy(built_fmus, loop, plant_fmpy, bank_fmpy):
     # controller
     inp = controller_inputs(loop, False)
     rows = step_fmu_in_libcosim(built_fmus["PimController"],
-                                {nm: fn(inp, j) for j, nm in enumerate(XH + GH + AL + GT)},
+                                {nm: fn(inp, j) for j, nm in enumerate(XH + GH + AL + GT + GS)},
                                 {}, STOP, H, U + ["mode", "activation_time"])
     ref = simulate_fmu(str(built_fmus["PimController"]), stop_time=STOP, step_size=H, output_interval=H,
-                       input=signal(XH + GH + AL + GT, inp), output=U + ["mode", "activation_time"])
+                       input=signal(XH + GH + AL + GT + GS, inp), output=U + ["mode", "activation_time"])
     np.testing.assert_allclose(rows[:, 1:], columns(ref, U + ["mode", "activation_time"])[1:], rtol=0, atol=ATOL)
 
 
