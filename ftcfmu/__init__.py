@@ -23,7 +23,16 @@ The public API is re-exported here and imported lazily, so that importing the co
 from __future__ import annotations
 
 import importlib
+import os
+import sys
 from typing import Any
+
+# Every matrix here is at most ~10x10: a multi-threaded BLAS only adds thread wake-ups (a 7x7 expm
+# takes 17 us single-threaded and 0.6 ms with OpenBLAS threads on a loaded 2-core machine). It must be
+# set before numpy loads OpenBLAS; an explicit setting of the user's wins, and child processes (the
+# CLI's subprocesses, campaign workers) inherit it.
+if "numpy" not in sys.modules:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 #: Public name -> module that defines it (the one owner of each name).
 _API: dict[str, str] = {
