@@ -6,6 +6,7 @@ Subcommands, one parser each (``ftcfmu <command> --help`` lists every option)::
     ftcfmu build [--out DIR]
     ftcfmu export-ssp [--system FILE] [--out FILE]
     ftcfmu export-container [--system FILE] [--out FILE] [--algorithm ...]
+    ftcfmu campaign [SPEC.toml] [--out DIR] [--workers N] [--dask ADDRESS] [--resume] [--quiet]
 
 ``run`` without ``--system`` runs the paper's case study
 (:mod:`~ftcfmu.orchestration.case_study`); with it, any system file or
@@ -105,6 +106,9 @@ def _parser() -> argparse.ArgumentParser:
     _add_system_options(x, "system file (default: the case-study system)")
     x.add_argument("--out", default="out/system.fmu", help="the .fmu to write (default: out/system.fmu)")
     x.add_argument("--algorithm", choices=ALGORITHMS, help="scheduling inside the container")
+    from .campaign import add_arguments as campaign_arguments
+    campaign_arguments(sub.add_parser("campaign", help="FDI statistics over many co-simulations",
+                                      description="Run a fault-injection campaign (README: Campaigns)."))
     return ap
 
 
@@ -213,6 +217,9 @@ def _main(argv: Sequence[str] | None) -> int:
         from .container import export_container
         system = _load(args)
         print(export_container(system, _writable_file(Path(args.out), "--out"), algorithm=args.algorithm))
+    elif args.command == "campaign":
+        from .campaign import run as run_campaign
+        return run_campaign(args)
     return 0
 
 

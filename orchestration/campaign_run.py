@@ -1,0 +1,388 @@
+"""Running a campaign: jobs, the local process pool or a Dask cluster, resume, progress, outputs.
+
+:func:`run_campaign` expands a spec, writes ``spec.toml``, runs the
+fault-free references (once per distinct reference system, and the noise
+threshold calibrations, once per distinct calibration run), then every
+scenario still missing from ``results.csv``, appending and flushing one row per
+finished scenario.  At the end the rows are rewritten in scenario order and
+``summary.json`` is computed from them alone, so the files do not depend on
+the number of workers, on local vs Dask, or on a resume (only the ``wall``
+numbers vary).
+
+Every scenario is a co-simulation of the three FMUs under
+:func:`ftcfmu.orchestration.master.run`.  The workers receive the FMUs as
+bytes (:func:`fmu_payload`) and unpack them once into a private folder, so a
+Dask worker needs neither this repository nor a shared file system.
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import importlib
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from ftcfmu.components.diagnosis import DiagnoserConfig
+from ftcfmu.components.diagnosis import calibrate_threshold as threshold_from_run
+
+from .campaign_metrics import columns, format_csv_row, parse_row, scenario_row, summarize
+from .campaign_spec import CampaignSpec, CampaignSpecError, ScenarioSpec, expand, spec_toml
+from .scenario import CALIBRATION_SEED_OFFSET, FMU_NAMES, N_U, Scenario, scenario_system
+
+__all__ = ["Job", "fmu_payload", "prepare", "run_campaign", "run_job"]
+
+_SCENARIO_FIELDS = {"noise_std", "seed", "disturbance", "threshold", "activation", "estimator",
+                    "disturbance_onset", "delta_th", "delta_settle", "window", "hold_time", "residual_tau",
+                    "tau_gamma", "calibration_factor", "onset", "ramp"}
+
+
+@dataclass(frozen=True)
+class Job:
+    """One co-simulation to run on a worker.
+
+    ``kind`` is ``"reference"`` (a fault-free disturbed run whose state, outputs
+    and residual peak the scenarios need) or ``"scenario"`` (the accommodated
+    run, reduced to its row with the reference ``ref``).
+    """
+
+    kind: str
+    key: str
+    scenario: Scenario
+    extras: tuple[tuple[str, Any], ...] = ()
+    threshold: float = 1e9
+    ref: Any = None  # (x_final, y) of the reference, for a scenario job
+    max_delay: float = 0.5
+    band: float = 0.01
+    fault_actuators: tuple[int, ...] = ()  # 1-based; empty for a fault-free scenario
+
+
+# ---------------------------------------------------------------- systems
+def _apply_extras(system, extras: Iterable[tuple[str, Any]]):
+    faults = {k: v for k, v in extras if k.startswith("faults.")}
+    comps: dict[str, dict[str, Any]] = {}
+    for k, v in extras:
+        if not k.startswith("faults."):
+            comp, _, param = k.partition(".")
+            comps.setdefault(comp, {})[param] = v
+    if comps:
+        system = system.with_parameters(comps)
+    if faults:  # master-injected faults are orchestration/faults.py's (another branch)
+        system = importlib.import_module("ftcfmu.orchestration.faults").with_fault_parameters(system, faults)
+    return system
+
+
+def job_system(job: Job, fmu_dir: Path):
+    """The system a job runs (built on the worker, with the worker's FMU folder)."""
+    variant = "disturbed" if job.kind == "reference" else "accommodated"
+    system = scenario_system(job.scenario, variant, fmu_dir, threshold=job.threshold)
+    return _apply_extras(system, job.extras)
+
+
+def _cols(res: np.ndarray, name: str, n: int) -> np.ndarray:
+    return np.column_stack([res[f"{name}[{i + 1}]"] for i in range(n)])
+
+
+def run_job(job: Job, fmu_dir: Path) -> dict[str, Any]:
+    """Run one job; a scenario whose FMU fails returns ``status = "failed"`` with the error (never raises)."""
+    from .master import run
+
+    start = time.perf_counter()
+    try:
+        res = run(job_system(job, fmu_dir))
+        if job.kind == "reference":
+            norms = _cols(res, "uio.r_norm", N_U)
+            return {"key": job.key, "x_final": _cols(res, "plant.x", 4)[-1], "y": _cols(res, "plant.y", 4),
+                    "peak": threshold_from_run(res["time"], norms, factor=1.0), "error": None}
+        sc = job.scenario
+        x_final, y = job.ref
+        row = scenario_row(res, x_final, y, job.fault_actuators, sc.gammas,
+                           sc.onset, sc.ramp, job.max_delay, job.band)
+        row.update(status="ok", error="")
+    except Exception as e:  # noqa: BLE001 - a failing scenario is a row with its error
+        if job.kind == "reference":
+            return {"key": job.key, "error": " ".join(f"{type(e).__name__}: {e}".split())}
+        row = {"status": "failed", "error": " ".join(f"{type(e).__name__}: {e}".split())}
+    row["scenario_id"] = job.key
+    row["wall_s"] = time.perf_counter() - start
+    return row
+
+
+# ---------------------------------------------------------------- FMUs on workers
+def fmu_payload(fmu_dir: Path) -> dict[str, bytes]:
+    """The three FMUs as bytes (what a worker receives)."""
+    return {name: (Path(fmu_dir) / name).read_bytes() for name in FMU_NAMES.values()}
+
+
+_WORKER_DIRS: dict[str, Path] = {}
+
+
+def _worker_dir(payload: Mapping[str, bytes]) -> Path:
+    """Unpack the FMUs once per worker process (keyed by their content)."""
+    h = hashlib.sha256(b"".join(payload[k] for k in sorted(payload))).hexdigest()[:16]
+    if h not in _WORKER_DIRS:
+        d = Path(tempfile.mkdtemp(prefix=f"ftcfmu_campaign_{h}_"))
+        for name, data in payload.items():
+            (d / name).write_bytes(data)
+        _WORKER_DIRS[h] = d
+    return _WORKER_DIRS[h]
+
+
+_PAYLOAD: dict[str, bytes] | None = None
+
+
+def _pool_init(payload: dict[str, bytes]) -> None:
+    global _PAYLOAD
+    _PAYLOAD = payload
+
+
+def _pool_job(job: Job) -> dict[str, Any]:
+    return run_job(job, _worker_dir(_PAYLOAD))
+
+
+def _dask_job(job: Job, payload: dict[str, bytes]) -> dict[str, Any]:
+    return run_job(job, _worker_dir(payload))
+
+
+# ---------------------------------------------------------------- scenarios -> jobs
+def _scenario(spec: CampaignSpec, s: ScenarioSpec) -> tuple[Scenario, tuple[tuple[str, Any], ...]]:
+    p = s.params
+    kw = {k: v for k, v in p.items() if k in _SCENARIO_FIELDS and v is not None}
+    kw.pop("threshold", None)
+    if s.fault_free:
+        kw.update(actuators=(1,), magnitude=(0.0,))
+        kw.pop("onset", None)
+        kw.pop("ramp", None)
+    else:
+        kw.update(actuators=tuple(p["actuator"]), magnitude=(float(p["magnitude"]),))
+    sc = Scenario(stop=spec.stop, step=spec.step, algorithm=spec.algorithm, **kw)
+    extras = tuple((k, v) for k, v in p.items() if "." in k)
+    return sc, extras
+
+
+def _ref_key(sc: Scenario, extras) -> tuple[str, Scenario]:
+    """A reference's key: the fault-free disturbed system's parameters (threshold irrelevant there)."""
+    ref = replace(sc, actuators=(1,), magnitude=(0.0,), activation="never", threshold=None)
+    text = json.dumps([repr(ref), [list(e) for e in extras]], sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16], ref
+
+
+def prepare(spec: CampaignSpec) -> tuple[list[ScenarioSpec], dict[str, Job], dict[str, tuple]]:
+    """Scenarios, their reference jobs by key, and per scenario (Scenario, extras, ref key, calibration key)."""
+    scenarios = list(expand(spec))
+    refs: dict[str, Job] = {}
+    plan: dict[str, tuple] = {}
+    for s in scenarios:
+        sc, extras = _scenario(spec, s)
+        rkey, ref = _ref_key(sc, extras)
+        refs.setdefault(rkey, Job("reference", rkey, ref, extras))
+        ckey = None
+        if s.params.get("threshold") is None and sc.noise_std > 0:
+            cal = replace(sc, seed=sc.seed + CALIBRATION_SEED_OFFSET)
+            ckey, cref = _ref_key(cal, extras)
+            refs.setdefault(ckey, Job("reference", ckey, cref, extras))
+        plan[s.id] = (sc, extras, rkey, ckey, s.params.get("threshold"))
+    return scenarios, refs, plan
+
+
+def check_systems(spec: CampaignSpec, plan: Mapping[str, tuple], fmu_dir: Path) -> None:
+    """Check one system per distinct set of extra keys against the FMUs (no run): names the factor."""
+    from .checks import check_system
+    from .errors import SystemFileError
+
+    seen = set()
+    for sc, extras, *_ in plan.values():
+        keys = tuple(k for k, _ in extras)
+        if keys in seen:
+            continue
+        seen.add(keys)
+        try:
+            check_system(_apply_extras(scenario_system(sc, "accommodated", fmu_dir), extras))
+        except SystemFileError as e:
+            names = ", ".join(f"factors.{k!r}" for k in keys) or "base"
+            raise CampaignSpecError(f"{spec.source}: {names}: {e}") from None
+        except ModuleNotFoundError:
+            raise CampaignSpecError(f"{spec.source}: factors: faults.* factors need "
+                                    "ftcfmu.orchestration.faults (not installed)") from None
+
+
+# ---------------------------------------------------------------- executors
+class _Local:
+    def __init__(self, workers: int, payload: dict[str, bytes]):
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        # spawn: a worker must not inherit a parent's interpreter state (pythonfmu runs FMUs in-process)
+        self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
+                                        initializer=_pool_init, initargs=(payload,))
+
+    def map_unordered(self, jobs: Sequence[Job]):
+        from concurrent.futures import as_completed
+
+        futs = [self.pool.submit(_pool_job, j) for j in jobs]
+        for f in as_completed(futs):
+            yield f.result()
+
+    def close(self):
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _Dask:
+    def __init__(self, address: str, payload: dict[str, bytes]):
+        try:
+            from dask.distributed import Client
+        except ImportError:
+            raise CampaignSpecError("--dask needs the dask extra: pip install 'ftcfmu[dask]'") from None
+        try:
+            self.client = Client(address, timeout=20)
+        except (OSError, TimeoutError) as e:
+            raise CampaignSpecError(f"--dask {address}: cannot connect: {e}") from None
+        self.payload = self.client.scatter(payload, broadcast=True)
+
+    def map_unordered(self, jobs: Sequence[Job]):
+        from dask.distributed import as_completed
+
+        futs = [self.client.submit(_dask_job, j, self.payload, pure=False) for j in jobs]
+        for f in as_completed(futs):
+            yield f.result()
+
+    def close(self):
+        self.client.close()
+
+
+# ---------------------------------------------------------------- progress
+class Progress:
+    """tqdm on a terminal, one line per 10 % otherwise, nothing when quiet."""
+
+    def __init__(self, total: int, done: int, quiet: bool, stream=None):
+        self.total, self.done, self.failed, self.quiet = total, done, 0, quiet
+        self.stream = stream or sys.stderr
+        self.bar = None
+        self.next_pct = 10 * (100 * done // max(total, 1) // 10 + 1)
+        if not quiet and self.stream.isatty():
+            from tqdm import tqdm
+            self.bar = tqdm(total=total, initial=done, unit="scenario", file=self.stream)
+
+    def update(self, failed: bool) -> None:
+        self.done += 1
+        self.failed += failed
+        if self.quiet:
+            return
+        if self.bar is not None:
+            self.bar.update(1)
+            self.bar.set_postfix(failed=self.failed)
+            return
+        pct = 100 * self.done // max(self.total, 1)
+        if pct >= self.next_pct:
+            print(f"campaign: {self.done}/{self.total} scenarios ({pct} %), {self.failed} failed",
+                  file=self.stream, flush=True)
+            self.next_pct = 10 * (pct // 10 + 1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+# ---------------------------------------------------------------- results.csv
+def _read_rows(path: Path, cols: Sequence[str]) -> list[dict[str, str]]:
+    """Rows of a (possibly killed) campaign's CSV; a last line cut by the kill is dropped."""
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        data = data[:data.rfind(b"\n") + 1]
+        path.write_bytes(data)
+    reader = csv.reader(data.decode().splitlines())
+    header = next(reader, None)
+    if header is None:
+        return []
+    if tuple(header) != tuple(cols):
+        raise CampaignSpecError(f"{path}: --resume: its columns are not this campaign's (another spec?)")
+    return [dict(zip(cols, r)) for r in reader if len(r) == len(cols)]
+
+
+def _factor_cells(s: ScenarioSpec) -> dict[str, Any]:
+    return {k: ("+".join(map(str, v)) if k == "actuator" and v is not None else v) for k, v in s.values}
+
+
+def run_campaign(spec: CampaignSpec, out: Path, fmu_dir: Path, *, workers: int | None = None,
+                 dask: str | None = None, resume: bool = False, quiet: bool = False,
+                 print_fn: Callable[[str], None] = print) -> dict[str, Any]:
+    """Run a campaign into ``out``; return the summary (see the module docstring)."""
+    scenarios, refs, plan = prepare(spec)
+    check_systems(spec, plan, fmu_dir)
+    names = list(dict.fromkeys(k for s in scenarios for k, _ in s.values))
+    cols = columns(names)
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path = out / "results.csv"
+    done_rows: list[dict[str, str]] = []
+    ids = {s.id for s in scenarios}
+    if resume and csv_path.is_file():
+        done_rows = _read_rows(csv_path, cols)
+        foreign = [r["scenario_id"] for r in done_rows if r["scenario_id"] not in ids]
+        if foreign:
+            raise CampaignSpecError(f"{csv_path}: --resume: scenario {foreign[0]} is not in this campaign")
+    else:
+        csv_path.write_text(format_csv_row({c: c for c in cols}, cols))
+    (out / "spec.toml").write_text(spec_toml(spec))
+    have = {r["scenario_id"] for r in done_rows}
+    todo = [s for s in scenarios if s.id not in have]
+    payload = fmu_payload(fmu_dir)
+    start = time.perf_counter()
+    ex = _Dask(dask, payload) if dask else _Local(workers or os.cpu_count() or 1, payload)
+    progress = Progress(len(scenarios), len(have), quiet)
+    try:
+        need = {plan[s.id][2] for s in todo} | {plan[s.id][3] for s in todo if plan[s.id][3]}
+        ref_res = {r["key"]: r for r in ex.map_unordered([refs[k] for k in sorted(need)])}
+        jobs = []
+        for s in todo:
+            sc, extras, rkey, ckey, thr = plan[s.id]
+            r = ref_res[rkey]
+            if thr is None:
+                cal = ref_res[ckey] if ckey else None
+                thr = (float(DiagnoserConfig.threshold) if cal is None
+                       else (sc.calibration_factor * cal["peak"] if cal["error"] is None else math.nan))
+            err = r["error"] or (ref_res[ckey]["error"] if ckey else None)
+            ref = None if err else (r["x_final"], r["y"])
+            acts = () if s.fault_free else tuple(s.params["actuator"])
+            jobs.append((s, Job("scenario", s.id, sc, extras, thr, ref, spec.max_delay, spec.band, acts), err))
+        by_id = {s.id: s for s in scenarios}
+        runnable = [j for _s, j, err in jobs if err is None]
+        with csv_path.open("a") as f:
+            for _s, j, err in jobs:  # a failed reference fails its scenarios without running them
+                if err is not None:
+                    row = {"scenario_id": j.key, "status": "failed", "error": f"reference run: {err}",
+                           "wall_s": 0.0, **_factor_cells(by_id[j.key])}
+                    f.write(format_csv_row(row, cols))
+                    f.flush()
+                    progress.update(True)
+            for row in ex.map_unordered(runnable):
+                row.update(_factor_cells(by_id[row["scenario_id"]]))
+                f.write(format_csv_row(row, cols))
+                f.flush()
+                progress.update(row["status"] != "ok")
+    finally:
+        progress.close()
+        ex.close()
+    wall = time.perf_counter() - start
+    rows = _read_rows(csv_path, cols)
+    order = {s.id: i for i, s in enumerate(scenarios)}
+    rows.sort(key=lambda r: order[r["scenario_id"]])
+    tmp = csv_path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(cols)
+        for r in rows:
+            w.writerow([r[c] for c in cols])
+    tmp.replace(csv_path)
+    parsed = [parse_row(r) for r in rows]
+    stop_s = {s.id: spec.stop for s in scenarios}
+    summary = summarize(parsed, names, stop_s, wall)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
