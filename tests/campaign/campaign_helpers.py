@@ -1,0 +1,36 @@
+"""Helpers of the campaign tests: a tiny campaign (2.5 s runs, fault at 2.0 s) and the invariant files."""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+TINY = """\
+[base]
+stop = 2.5
+
+[factors]
+actuator = [1, [1, 2]]
+magnitude = [0.5]
+onset = [2.0]
+noise_std = [0.0, 1e-3]
+seed = {seeds = 1}
+
+[design]
+fault_free = 1
+
+[metrics]
+max_delay = 0.3
+"""
+
+
+def invariant(out: Path) -> tuple:
+    """What must not vary between runs: results.csv without wall columns, summary.json without wall keys."""
+    with (out / "results.csv").open() as f:
+        rows = list(csv.reader(f))
+    keep = [i for i, c in enumerate(rows[0]) if "wall" not in c]
+    table = [[r[i] for i in keep] for r in rows]
+    summary = json.loads((out / "summary.json").read_text())
+    for k in ("wall_s", "scenarios_per_s"):
+        summary.pop(k)
+    return table, json.dumps(summary, sort_keys=True), (out / "spec.toml").read_text()
