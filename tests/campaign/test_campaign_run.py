@@ -75,3 +75,43 @@ def test_resume_of_a_finished_campaign_runs_nothing(clean_run, fmu_dir, tmp_path
     s = run_campaign(parse_spec(tomllib.loads(TINY), "tiny"), out, fmu_dir, workers=1, resume=True, quiet=True)
     assert (out / "results.csv").read_text() == before  # wall_s included: the rows were not re-run
     assert s["scenarios"] == 6
+
+
+def test_a_failing_scenario_is_a_row_with_its_error(tmp_path, fmu_dir):
+    import tomllib
+    text = '[base]\nstop = 2.5\n[factors]\nactuator = [2]\nonset = [2.0]\n"uio.estimator" = [0, 7]\n'
+    s = run_campaign(parse_spec(tomllib.loads(text), "f"), tmp_path, fmu_dir, workers=1, quiet=True)
+    rows = invariant(tmp_path)[0]
+    head, body = rows[0], [dict(zip(rows[0], r)) for r in rows[1:]]
+    assert "uio.estimator" in head and s["failed"] == 1 and s["scenarios"] == 2
+    bad = [r for r in body if r["uio.estimator"] == "7"][0]
+    good = [r for r in body if r["uio.estimator"] == "0"][0]
+    assert bad["status"] == "failed" and "FMU 'uio'" in bad["error"] and bad["detected"] == ""
+    assert good["status"] == "ok" and good["detected"] == "true"
+
+
+def test_report_renders_in_headless_chromium(clean_run, tmp_path):
+    """report.html opened by a real browser: its screenshot shows the (coloured) figures."""
+    import shutil
+
+    import matplotlib.image as mpimg
+
+    from ftcfmu.orchestration.campaign_report import FIGURES, write_report
+
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        pytest.skip("chromium is not installed (.ci/run installs it)")
+    page = write_report(clean_run)
+    assert all((clean_run / f).is_file() for f in FIGURES)
+    text = page.read_text()
+    assert "src='data:image/png;base64," in text and "http" not in text.split("<pre>")[0]  # self-contained
+    shot = tmp_path / "shot.png"
+    r = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                        "--no-first-run", "--disable-component-update", "--disable-sync",
+                        f"--user-data-dir={tmp_path / 'profile'}", f"--screenshot={shot}", "--window-size=1400,1400",
+                        page.as_uri()], capture_output=True, text=True, timeout=120)
+    assert shot.is_file(), r.stderr[-2000:]
+    img = mpimg.imread(shot)[..., :3]
+    saturation = img.max(axis=2) - img.min(axis=2)
+    # text and tables are grey; only the embedded figures (lines, viridis heatmap) are coloured
+    assert (saturation > 0.3).mean() > 0.01
