@@ -250,7 +250,7 @@ def parse_spec(data: Mapping[str, Any], source: str = "<spec>", base_dir: Path |
     raw = dict(data.get("factors", {}))
     factors = {n: _factor(n, v, source) for n, v in raw.items()}
     for n, v in _DEFAULT_FACTORS.items():
-        factors.setdefault(n, v)
+        factors.setdefault(n, _factor(n, v, source))
     if kind == "grid":
         factors = {n: (v.levels() if isinstance(v, Range) else v) for n, v in factors.items()}
     spec = CampaignSpec(factors=tuple(factors.items()), **kw)

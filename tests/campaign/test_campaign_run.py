@@ -115,3 +115,15 @@ def test_report_renders_in_headless_chromium(clean_run, tmp_path):
     saturation = img.max(axis=2) - img.min(axis=2)
     # text and tables are grey; only the embedded figures (lines, viridis heatmap) are coloured
     assert (saturation > 0.3).mean() > 0.01
+
+
+@pytest.mark.parametrize("key", ['"uio.no_such_parameter"', '"nocomp.x"'])
+def test_unknown_component_parameter_is_a_spec_error_before_any_run(key, tmp_path, fmu_dir):
+    import tomllib
+
+    from ftcfmu.orchestration.campaign_spec import CampaignSpecError
+    spec = parse_spec(tomllib.loads(f"[factors]\n{key} = [1.0]\n"), "s.toml")
+    with pytest.raises(CampaignSpecError) as e:
+        run_campaign(spec, tmp_path / "out", fmu_dir, workers=1, quiet=True)
+    assert key.strip('"') in str(e.value) and "\n" not in str(e.value)
+    assert not (tmp_path / "out").exists()
