@@ -63,6 +63,7 @@ class Job:
     max_delay: float = 0.5
     band: float = 0.01
     fault_actuators: tuple[int, ...] = ()  # 1-based; empty for a fault-free scenario
+    base: Any = None  # a system file's System (base.system != "paper"), its FMUs sent as <component>.fmu
 
 
 # ---------------------------------------------------------------- systems
@@ -80,10 +81,24 @@ def _apply_extras(system, extras: Iterable[tuple[str, Any]]):
     return system
 
 
-def job_system(job: Job, fmu_dir: Path):
-    """The system a job runs (built on the worker, with the worker's FMU folder)."""
+def job_system(job: Job, fmu_dir: Path | None):
+    """The system a job runs (built on the worker, with the worker's FMU folder).
+
+    A system-file base keeps its FMUs (``<component>.fmu`` in ``fmu_dir``; None:
+    the file's own paths), connections and parameters; the scenario's
+    parameters of ``plant``, ``uio`` and ``ctrl`` (fault, noise, disturbance,
+    threshold, activation, ``h``) and its experiment are merged over them.
+    """
     variant = "disturbed" if job.kind == "reference" else "accommodated"
-    system = scenario_system(job.scenario, variant, fmu_dir, threshold=job.threshold)
+    system = scenario_system(job.scenario, variant, fmu_dir or Path("fmus"), threshold=job.threshold)
+    if job.base is not None:
+        base = job.base
+        if fmu_dir is not None:
+            for c in base.components:
+                base = base.with_component(c.name, fmu=fmu_dir / f"{c.name}.fmu")
+        e = system.experiment
+        system = base.with_parameters({c.name: dict(c.parameters) for c in system.components}).with_experiment(
+            start=e.start, stop=e.stop, step=e.step, algorithm=e.algorithm)
     return _apply_extras(system, job.extras)
 
 
@@ -117,8 +132,10 @@ def run_job(job: Job, fmu_dir: Path) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------- FMUs on workers
-def fmu_payload(fmu_dir: Path) -> dict[str, bytes]:
-    """The three FMUs as bytes (what a worker receives)."""
+def fmu_payload(fmu_dir: Path, base=None) -> dict[str, bytes]:
+    """The FMUs as bytes (what a worker receives): the paper's three, or a base system's by component."""
+    if base is not None:
+        return {f"{c.name}.fmu": c.fmu.resolve().read_bytes() for c in base.components}
     return {name: (Path(fmu_dir) / name).read_bytes() for name in FMU_NAMES.values()}
 
 
@@ -175,20 +192,29 @@ def _ref_key(sc: Scenario, extras) -> tuple[str, Scenario]:
     return hashlib.sha256(text.encode()).hexdigest()[:16], ref
 
 
+def base_system(spec: CampaignSpec):
+    """The base system of a system-file spec (None for the paper base)."""
+    if spec.system == "paper":
+        return None
+    from .system import System
+    return System.load(spec.system_file)
+
+
 def prepare(spec: CampaignSpec) -> tuple[list[ScenarioSpec], dict[str, Job], dict[str, tuple]]:
     """Scenarios, their reference jobs by key, and per scenario (Scenario, extras, ref key, calibration key)."""
     scenarios = list(expand(spec))
+    base = base_system(spec)
     refs: dict[str, Job] = {}
     plan: dict[str, tuple] = {}
     for s in scenarios:
         sc, extras = _scenario(spec, s)
         rkey, ref = _ref_key(sc, extras)
-        refs.setdefault(rkey, Job("reference", rkey, ref, extras))
+        refs.setdefault(rkey, Job("reference", rkey, ref, extras, base=base))
         ckey = None
         if s.params.get("threshold") is None and sc.noise_std > 0:
             cal = replace(sc, seed=sc.seed + CALIBRATION_SEED_OFFSET)
             ckey, cref = _ref_key(cal, extras)
-            refs.setdefault(ckey, Job("reference", ckey, cref, extras))
+            refs.setdefault(ckey, Job("reference", ckey, cref, extras, base=base))
         plan[s.id] = (sc, extras, rkey, ckey, s.params.get("threshold"))
     return scenarios, refs, plan
 
@@ -199,13 +225,14 @@ def check_systems(spec: CampaignSpec, plan: Mapping[str, tuple], fmu_dir: Path) 
     from .errors import SystemFileError
 
     seen = set()
+    base = base_system(spec)
     for sc, extras, *_ in plan.values():
         keys = tuple(k for k, _ in extras)
         if keys in seen:
             continue
         seen.add(keys)
         try:
-            check_system(_apply_extras(scenario_system(sc, "accommodated", fmu_dir), extras))
+            check_system(job_system(Job("scenario", "", sc, extras, base=base), None if base else fmu_dir))
         except SystemFileError as e:
             names = ", ".join(f"factors.{k!r}" for k in keys) or "base"
             raise CampaignSpecError(f"{spec.source}: {names}: {e}") from None
@@ -333,7 +360,8 @@ def run_campaign(spec: CampaignSpec, out: Path, fmu_dir: Path, *, workers: int |
     (out / "spec.toml").write_text(spec_toml(spec))
     have = {r["scenario_id"] for r in done_rows}
     todo = [s for s in scenarios if s.id not in have]
-    payload = fmu_payload(fmu_dir)
+    base = base_system(spec)
+    payload = fmu_payload(fmu_dir, base)
     start = time.perf_counter()
     ex = _Dask(dask, payload) if dask else _Local(workers or os.cpu_count() or 1, payload)
     progress = Progress(len(scenarios), len(have), quiet)
@@ -351,7 +379,7 @@ def run_campaign(spec: CampaignSpec, out: Path, fmu_dir: Path, *, workers: int |
             err = r["error"] or (ref_res[ckey]["error"] if ckey else None)
             ref = None if err else (r["x_final"], r["y"])
             acts = () if s.fault_free else tuple(s.params["actuator"])
-            jobs.append((s, Job("scenario", s.id, sc, extras, thr, ref, spec.max_delay, spec.band, acts), err))
+            jobs.append((s, Job("scenario", s.id, sc, extras, thr, ref, spec.max_delay, spec.band, acts, base), err))
         by_id = {s.id: s for s in scenarios}
         runnable = [j for _s, j, err in jobs if err is None]
         with csv_path.open("a") as f:

@@ -82,6 +82,7 @@ class CampaignSpec:
     max_delay: float = 0.5
     band: float = 0.01
     source: str = "<spec>"
+    system_file: str = ""  # the resolved system file (not part of the scenario ids)
 
     @property
     def factor_names(self) -> tuple[str, ...]:
@@ -220,7 +221,16 @@ def parse_spec(data: Mapping[str, Any], source: str = "<spec>", base_dir: Path |
             p = base_dir / p
         if not p.is_file():
             raise _err("base.system", f"system file {p} not found", source)
-        raise _err("base.system", "only the paper base is implemented in this version", source)
+        from .errors import SystemFileError
+        from .system import System
+        try:
+            names = {c.name for c in System.load(p).components}
+        except SystemFileError as e:
+            raise _err("base.system", str(e), source) from None
+        if not {"plant", "uio", "ctrl"} <= names:
+            raise _err("base.system", f"{p}: needs the components plant, uio and ctrl (fig. 1); "
+                                      f"has {', '.join(sorted(names))}", source)
+        kw["system_file"] = str(p.resolve())
     kw["system"] = system
     for k in ("stop", "step", "max_delay", "band"):
         tab, sec = (base, "base") if k in ("stop", "step") else (met, "metrics")
@@ -303,7 +313,10 @@ def load_spec(path: str | Path) -> CampaignSpec:
 
 
 def _base(spec: CampaignSpec) -> tuple[tuple[str, Any], ...]:
-    return (("system", spec.system), ("stop", spec.stop), ("step", spec.step), ("algorithm", spec.algorithm),
+    # a system file is named by its content, so the ids do not depend on where it lies
+    system = spec.system if spec.system == "paper" else (
+        "sha256:" + hashlib.sha256(Path(spec.system_file).read_bytes()).hexdigest()[:16])
+    return (("system", system), ("stop", spec.stop), ("step", spec.step), ("algorithm", spec.algorithm),
             ("max_delay", spec.max_delay), ("band", spec.band))
 
 
@@ -371,7 +384,7 @@ def _toml_value(v: Any) -> str:
 
 def spec_toml(spec: CampaignSpec) -> str:
     """The expanded spec as TOML (every default written; the campaign's ``spec.toml``)."""
-    lines = ["[base]", f"system = {_toml_value(spec.system)}", f"stop = {spec.stop!r}", f"step = {spec.step!r}",
+    lines = ["[base]", f"system = {_toml_value(spec.system_file or spec.system)}", f"stop = {spec.stop!r}", f"step = {spec.step!r}",
              f"algorithm = {_toml_value(spec.algorithm)}", "", "[factors]"]
     for n, v in spec.factors:
         key = n if n.isidentifier() else json.dumps(n)

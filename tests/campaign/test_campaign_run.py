@@ -127,3 +127,26 @@ def test_unknown_component_parameter_is_a_spec_error_before_any_run(key, tmp_pat
         run_campaign(spec, tmp_path / "out", fmu_dir, workers=1, quiet=True)
     assert key.strip('"') in str(e.value) and "\n" not in str(e.value)
     assert not (tmp_path / "out").exists()
+
+
+def test_system_file_base_gives_the_paper_base_rows(clean_run, tmp_path, fmu_dir):
+    """The paper system written to a file, as base: the same co-simulations, the same metrics."""
+    import tomllib
+
+    from ftcfmu.orchestration.scenario import Scenario, scenario_system
+    scenario_system(Scenario(), "accommodated", fmu_dir).write_toml(tmp_path / "vtol.toml")
+    text = TINY.replace("[base]\n", '[base]\nsystem = "vtol.toml"\n')
+    spec = parse_spec(tomllib.loads(text), str(tmp_path / "s.toml"), tmp_path)
+    run_campaign(spec, tmp_path / "out", fmu_dir, workers=1, quiet=True)
+    a, b = invariant(clean_run)[0], invariant(tmp_path / "out")[0]
+    assert a[0] == b[0] and len(a) == len(b)
+    assert [r[1:] for r in a[1:]] == [r[1:] for r in b[1:]]  # all but the scenario id (its base differs)
+    assert {r[0] for r in a[1:]}.isdisjoint(r[0] for r in b[1:])
+    # and the file is what runs: a start state of its own changes the rows
+    system = scenario_system(Scenario(), "accommodated", fmu_dir)
+    system.with_parameters({"plant": {"x0": [0.0, 0.5, 0.0, 0.0]}}).write_toml(tmp_path / "vtol.toml")
+    spec = parse_spec(tomllib.loads(text), str(tmp_path / "s.toml"), tmp_path)
+    run_campaign(spec, tmp_path / "moved", fmu_dir, workers=1, quiet=True)
+    c = invariant(tmp_path / "moved")[0]
+    col = a[0].index("tracking_error_final")
+    assert [r[col] for r in c[1:]] != [r[col] for r in b[1:]]

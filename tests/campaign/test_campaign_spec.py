@@ -29,6 +29,7 @@ def spec(text: str):
     ("[design]\nkind = \"random\"", "design.samples"),
     ("[metrics]\nmax_delay = -1", "metrics.max_delay"),
     ("[extra]\na = 1", "extra"),
+    ("[base]\nsystem = \"no_such_system.toml\"", "base.system"),
 ])
 def test_bad_spec_names_the_key(text, key):
     with pytest.raises(CampaignSpecError) as e:
