@@ -27,7 +27,7 @@ import tempfile
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -338,65 +338,73 @@ def _factor_cells(s: ScenarioSpec) -> dict[str, Any]:
     return {k: ("+".join(map(str, v)) if k == "actuator" and v is not None else v) for k, v in s.values}
 
 
+def _run_todo(spec, scenarios, todo, refs, plan, ex, csv_path, cols, progress, fmu_base) -> None:
+    """References, then the scenarios still missing, one appended and flushed row each."""
+    need = {plan[s.id][2] for s in todo} | {plan[s.id][3] for s in todo if plan[s.id][3]}
+    ref_res = {r["key"]: r for r in ex.map_unordered([refs[k] for k in sorted(need)])}
+    jobs = []
+    for s in todo:
+        sc, extras, rkey, ckey, thr = plan[s.id]
+        r = ref_res[rkey]
+        if thr is None:
+            cal = ref_res[ckey] if ckey else None
+            thr = (float(DiagnoserConfig.threshold) if cal is None
+                   else (sc.calibration_factor * cal["peak"] if cal["error"] is None else math.nan))
+        err = r["error"] or (ref_res[ckey]["error"] if ckey else None)
+        ref = None if err else (r["x_final"], r["y"])
+        acts = () if s.fault_free else tuple(s.params["actuator"])
+        job = Job("scenario", s.id, sc, extras, thr, ref, spec.max_delay, spec.band, acts, fmu_base)
+        jobs.append((s, job, err))
+    by_id = {s.id: s for s in scenarios}
+    runnable = [j for _s, j, err in jobs if err is None]
+    with csv_path.open("a") as f:
+        for _s, j, err in jobs:  # a failed reference fails its scenarios without running them
+            if err is not None:
+                row = {"scenario_id": j.key, "status": "failed", "error": f"reference run: {err}",
+                       "wall_s": 0.0, **_factor_cells(by_id[j.key])}
+                f.write(format_csv_row(row, cols))
+                f.flush()
+                progress.update(True)
+        for row in ex.map_unordered(runnable):
+            row.update(_factor_cells(by_id[row["scenario_id"]]))
+            f.write(format_csv_row(row, cols))
+            f.flush()
+            progress.update(row["status"] != "ok")
+
+
 def run_campaign(spec: CampaignSpec, out: Path, fmu_dir: Path, *, workers: int | None = None,
-                 dask: str | None = None, resume: bool = False, quiet: bool = False,
-                 print_fn: Callable[[str], None] = print) -> dict[str, Any]:
+                 dask: str | None = None, resume: bool = False, quiet: bool = False) -> dict[str, Any]:
     """Run a campaign into ``out``; return the summary (see the module docstring)."""
     scenarios, refs, plan = prepare(spec)
     check_systems(spec, plan, fmu_dir)
     names = list(dict.fromkeys(k for s in scenarios for k, _ in s.values))
     cols = columns(names)
-    out.mkdir(parents=True, exist_ok=True)
-    csv_path = out / "results.csv"
-    done_rows: list[dict[str, str]] = []
-    ids = {s.id for s in scenarios}
-    if resume and csv_path.is_file():
-        done_rows = _read_rows(csv_path, cols)
-        foreign = [r["scenario_id"] for r in done_rows if r["scenario_id"] not in ids]
-        if foreign:
-            raise CampaignSpecError(f"{csv_path}: --resume: scenario {foreign[0]} is not in this campaign")
-    else:
-        csv_path.write_text(format_csv_row({c: c for c in cols}, cols))
-    (out / "spec.toml").write_text(spec_toml(spec))
-    have = {r["scenario_id"] for r in done_rows}
-    todo = [s for s in scenarios if s.id not in have]
-    base = base_system(spec)
-    payload = fmu_payload(fmu_dir, base)
+    fmu_base = base_system(spec)
+    payload = fmu_payload(fmu_dir, fmu_base)
     start = time.perf_counter()
+    # connect first: a cluster that cannot be reached leaves every file as it was
     ex = _Dask(dask, payload) if dask else _Local(workers or os.cpu_count() or 1, payload)
-    progress = Progress(len(scenarios), len(have), quiet)
     try:
-        need = {plan[s.id][2] for s in todo} | {plan[s.id][3] for s in todo if plan[s.id][3]}
-        ref_res = {r["key"]: r for r in ex.map_unordered([refs[k] for k in sorted(need)])}
-        jobs = []
-        for s in todo:
-            sc, extras, rkey, ckey, thr = plan[s.id]
-            r = ref_res[rkey]
-            if thr is None:
-                cal = ref_res[ckey] if ckey else None
-                thr = (float(DiagnoserConfig.threshold) if cal is None
-                       else (sc.calibration_factor * cal["peak"] if cal["error"] is None else math.nan))
-            err = r["error"] or (ref_res[ckey]["error"] if ckey else None)
-            ref = None if err else (r["x_final"], r["y"])
-            acts = () if s.fault_free else tuple(s.params["actuator"])
-            jobs.append((s, Job("scenario", s.id, sc, extras, thr, ref, spec.max_delay, spec.band, acts, base), err))
-        by_id = {s.id: s for s in scenarios}
-        runnable = [j for _s, j, err in jobs if err is None]
-        with csv_path.open("a") as f:
-            for _s, j, err in jobs:  # a failed reference fails its scenarios without running them
-                if err is not None:
-                    row = {"scenario_id": j.key, "status": "failed", "error": f"reference run: {err}",
-                           "wall_s": 0.0, **_factor_cells(by_id[j.key])}
-                    f.write(format_csv_row(row, cols))
-                    f.flush()
-                    progress.update(True)
-            for row in ex.map_unordered(runnable):
-                row.update(_factor_cells(by_id[row["scenario_id"]]))
-                f.write(format_csv_row(row, cols))
-                f.flush()
-                progress.update(row["status"] != "ok")
+        out.mkdir(parents=True, exist_ok=True)
+        csv_path = out / "results.csv"
+        done_rows: list[dict[str, str]] = []
+        ids = {s.id for s in scenarios}
+        if resume and csv_path.is_file():
+            done_rows = _read_rows(csv_path, cols)
+            foreign = [r["scenario_id"] for r in done_rows if r["scenario_id"] not in ids]
+            if foreign:
+                raise CampaignSpecError(f"{csv_path}: --resume: scenario {foreign[0]} is not in this campaign")
+        else:
+            csv_path.write_text(format_csv_row({c: c for c in cols}, cols))
+        (out / "spec.toml").write_text(spec_toml(spec))
+        have = {r["scenario_id"] for r in done_rows}
+        todo = [s for s in scenarios if s.id not in have]
+        progress = Progress(len(scenarios), len(have), quiet)
+        try:
+            _run_todo(spec, scenarios, todo, refs, plan, ex, csv_path, cols, progress, fmu_base)
+        finally:
+            progress.close()
     finally:
-        progress.close()
         ex.close()
     wall = time.perf_counter() - start
     rows = _read_rows(csv_path, cols)
