@@ -241,6 +241,9 @@ def test_two_versions_side_by_side(toy_fmu, tmp_path):
 def test_libcosim_runs_toy(toy_fmu):
     from libcosim_helpers import step_fmu_in_libcosim
     params = {"a": 0.8, "K[2,1]": 0.3}
+    y_free, _ = _reference(params)
+    # a flag threshold that the trajectory crosses both ways, so the Boolean output must toggle
+    params["x_max"] = float(np.median(np.max(np.abs(y_free), axis=1)))
     u_funcs = {"u[1]": lambda t: _u(int(round(t / DT)))[0],
                "u[2]": lambda t: _u(int(round(t / DT)))[1]}
     rows = step_fmu_in_libcosim(toy_fmu, u_funcs, params, N * DT, DT,
@@ -249,7 +252,9 @@ def test_libcosim_runs_toy(toy_fmu):
     np.testing.assert_allclose(rows[:, 0], np.arange(1, N + 1) * DT, rtol=0, atol=1e-12)
     np.testing.assert_allclose(rows[:, 1:3], y_ref, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(rows[:, 3], k_ref)
-    assert set(rows[:, 4]) <= {0.0, 1.0}
+    flag = np.max(np.abs(y_ref), axis=1) > params["x_max"]   # the flag's definition, from y = x
+    assert flag.any() and not flag.all()
+    np.testing.assert_array_equal(rows[:, 4], flag.astype(float))
 
 
 def test_unexpected_exception_is_logged():
