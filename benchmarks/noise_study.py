@@ -35,10 +35,11 @@ from ftcfmu.components.lti import vtol_system
 from ftcfmu.components.pim import ActivationConfig
 from ftcfmu.components.plant import ActuatorFault
 from ftcfmu.components.thresholds import DEFAULT_FALSE_ALARMS_PER_HOUR, design_thresholds
+from ftcfmu.orchestration.scenario import NOISY_DEFAULTS
 
 G, T_F, H, STOP = paper.FAULT_MAGNITUDE, paper.FAULT_ONSET, paper.H, paper.STOP
-#: the CLI's defaults with noise (orchestration.cli.NOISY_DEFAULTS)
-NOISY = dict(residual_tau=0.01, tau_gamma=1.0, delta_settle=0.02, activation="confident")
+#: the CLI's defaults with noise (their one owner is the scenario module)
+NOISY = NOISY_DEFAULTS
 
 
 def config(a, noise, thr):

@@ -36,7 +36,7 @@ from ftcfmu.components.diagnosis import calibrate_threshold as threshold_from_ru
 
 from .campaign_metrics import columns, format_csv_row, parse_row, scenario_row, summarize
 from .campaign_spec import CampaignSpec, CampaignSpecError, ScenarioSpec, expand, spec_toml
-from .scenario import CALIBRATION_SEED_OFFSET, FMU_NAMES, N_U, Scenario, scenario_system
+from .scenario import CALIBRATION_SEED_OFFSET, FMU_NAMES, N_U, NOISY_DEFAULTS, Scenario, scenario_system
 
 __all__ = ["Job", "fmu_payload", "prepare", "run_campaign", "run_job"]
 
@@ -174,6 +174,8 @@ def _scenario(spec: CampaignSpec, s: ScenarioSpec) -> tuple[Scenario, tuple[tupl
     p = s.params
     kw = {k: v for k, v in p.items() if k in _SCENARIO_FIELDS and v is not None}
     kw.pop("threshold", None)
+    if kw.get("noise_std", 0.0) > 0:  # with noise, unset filter options take ftcfmu run's noisy defaults
+        kw = {**{k: v for k, v in NOISY_DEFAULTS.items() if k in _SCENARIO_FIELDS}, **kw}
     if s.fault_free:
         kw.update(actuators=(1,), magnitude=(0.0,))
         kw.pop("onset", None)

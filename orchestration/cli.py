@@ -28,16 +28,10 @@ from typing import Sequence
 from ftcfmu.components.diagnosis import DiagnoserConfig
 
 from . import formats
-from .scenario import THRESHOLD_MODES, Scenario, ScenarioError, VARIANTS
+from .scenario import NOISY_DEFAULTS, THRESHOLD_MODES, Scenario, ScenarioError, VARIANTS
 from .system import ALGORITHMS, System, SystemFileError
 
 __all__ = ["main", "CliError"]
-
-#: Options with noise: unset filter options take these (else the Scenario defaults).  The
-#: confident activation with a 1 s IV window: 20 seeds at std 1e-3 (benchmarks/noise_study.py),
-#: final max |x - x_disturbed| median 9.7e-3 against 0.16 with the settled test (tau_gamma 0.2).
-NOISY_DEFAULTS = {"residual_tau": 0.01, "tau_gamma": 1.0, "delta_settle": 0.02, "activation": "confident"}
-
 
 class CliError(Exception):
     """A bad option or output path (one line, exit status 2)."""

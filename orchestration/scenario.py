@@ -33,6 +33,10 @@ THRESHOLD_MODES = ("designed", "calibrated", "fixed")
 VARIANTS = ("nominal", "disturbed", "faulty", "accommodated", "accommodated_oracle")
 FMU_NAMES = {"plant": "VtolPlant.fmu", "uio": "UioBank.fmu", "ctrl": "PimController.fmu"}
 
+#: Options with noise: unset filter options take these, in ``ftcfmu run`` and in campaigns (else
+#: the Scenario defaults).  The confident activation with a 1 s IV window: 20 seeds at std 1e-3 (benchmarks/noise_study.py),
+#: final max |x - x_disturbed| median 9.7e-3 against 0.16 with the settled test (tau_gamma 0.2).
+NOISY_DEFAULTS = {"residual_tau": 0.01, "tau_gamma": 1.0, "delta_settle": 0.02, "activation": "confident"}
 #: The noise threshold is calibrated on a run with seed + CALIBRATION_SEED_OFFSET.
 CALIBRATION_SEED_OFFSET = 1000
 #: The plant's ``noise_seed`` is an fmi2Integer (32-bit); the calibration seed must fit too.
