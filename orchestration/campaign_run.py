@@ -272,7 +272,7 @@ class _Dask:
             raise CampaignSpecError("--dask needs the dask extra: pip install 'ftcfmu[dask]'") from None
         try:
             self.client = Client(address, timeout=20)
-        except (OSError, TimeoutError) as e:
+        except (OSError, TimeoutError, ValueError) as e:  # ValueError: a malformed address
             raise CampaignSpecError(f"--dask {address}: cannot connect: {e}") from None
         self.payload = self.client.scatter(payload, broadcast=True)
 

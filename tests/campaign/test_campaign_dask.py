@@ -66,3 +66,15 @@ def test_dask_campaign_equals_the_local_one(cluster, tiny_spec, tmp_path, fmu_di
     run_campaign(load_spec(tiny_spec), local, fmus, workers=1, quiet=True)
     run_campaign(load_spec(tiny_spec), remote, fmus, dask=cluster, quiet=True)
     assert invariant(remote) == invariant(local)
+
+
+@pytest.mark.parametrize("address", ["notanaddress", "tcp://127.0.0.1:1"])
+def test_a_bad_dask_address_is_a_one_line_error(address, tiny_spec, tmp_path, fmu_dir):
+    """A malformed address (ValueError inside dask) or a closed port: one line, exit 2, no traceback."""
+    p = subprocess.run([sys.executable, "-m", "ftcfmu.orchestration.cli", "campaign", str(tiny_spec),
+                        "--dask", address, "--fmu-dir", str(fmu_dir), "--out", str(tmp_path / "o"), "--quiet"],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+    assert f"--dask {address}" in lines[0], lines[0]
