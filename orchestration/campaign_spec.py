@@ -40,6 +40,16 @@ class CampaignSpecError(ValueError):
     """An invalid campaign spec; the message names the key (raised before any run)."""
 
 
+#: Largest campaign a spec may ask for (levels of one factor, grid size, samples, fault-free runs):
+#: a million 7 s scenarios is days of work; more is a typo, and its level lists would not fit in memory.
+MAX_SCENARIOS = 1_000_000
+
+
+def _check_count(key: str, n: int, src: str) -> None:
+    if n > MAX_SCENARIOS:
+        raise _err(key, f"{n} scenarios: more than the maximum {MAX_SCENARIOS}", src)
+
+
 #: Paper factors and the type of one level (``actuator``: an int or a list of ints).
 PAPER_FACTORS = {"actuator": "actuator", "magnitude": float, "onset": float, "ramp": float,
                  "noise_std": float, "seed": int, "disturbance": bool, "threshold": float,
@@ -181,6 +191,7 @@ def _factor(name: str, raw: Any, src: str) -> Any:
                 raise _err(key, f"seeds = {n!r} must be an integer >= 1", src)
             if name != "seed":
                 raise _err(key, "{seeds = N} is only for the factor seed", src)
+            _check_count(key, n, src)
             return list(range(n))
         if set(raw) == {"from", "to", "num"}:
             lo, hi, num = raw["from"], raw["to"], raw["num"]
@@ -189,6 +200,7 @@ def _factor(name: str, raw: Any, src: str) -> Any:
                     raise _err(f"{key}.{k}", f"{v!r} must be a finite number", src)
             if not isinstance(num, int) or isinstance(num, bool) or num < 1:
                 raise _err(f"{key}.num", f"{num!r} must be an integer >= 1", src)
+            _check_count(f"{key}.num", num, src)
             if PAPER_FACTORS.get(name, float) is not float:
                 raise _err(key, "a {from, to, num} range is only for real-valued factors", src)
             return Range(float(lo), float(hi), num)
@@ -252,6 +264,8 @@ def parse_spec(data: Mapping[str, Any], source: str = "<spec>", base_dir: Path |
             v = des[k]
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
                 raise _err(f"design.{k}", f"{v!r} must be an integer >= 0", source)
+            if k != "seed":
+                _check_count(f"design.{k}", v, source)
             kw[k] = v
     if kind == "random" and kw.get("samples", 0) < 1:
         raise _err("design.samples", "a random design needs samples >= 1", source)
@@ -263,6 +277,7 @@ def parse_spec(data: Mapping[str, Any], source: str = "<spec>", base_dir: Path |
         factors.setdefault(n, _factor(n, v, source))
     if kind == "grid":
         factors = {n: (v.levels() if isinstance(v, Range) else v) for n, v in factors.items()}
+        _check_count("factors", math.prod(len(v) for v in factors.values()), source)
     spec = CampaignSpec(factors=tuple(factors.items()), **kw)
     _check_levels(spec)
     return spec

@@ -30,6 +30,12 @@ def spec(text: str):
     ("[metrics]\nmax_delay = -1", "metrics.max_delay"),
     ("[extra]\na = 1", "extra"),
     ("[base]\nsystem = \"no_such_system.toml\"", "base.system"),
+    # sizes past MAX_SCENARIOS (a typo, or level lists that would not fit in memory)
+    ("[factors]\nmagnitude = {from = 0.1, to = 0.9, num = 1000000000000}", "factors.magnitude.num"),
+    ("[factors]\nseed = {seeds = 100000000000}", "factors.seed"),
+    ("[factors]\nseed = {seeds = 1000}\nmagnitude = {from = 0.1, to = 0.9, num = 2000}", "factors"),
+    ("[design]\nkind = \"random\"\nsamples = 10000000000", "design.samples"),
+    ("[design]\nfault_free = 10000000000", "design.fault_free"),
 ])
 def test_bad_spec_names_the_key(text, key):
     with pytest.raises(CampaignSpecError) as e:
