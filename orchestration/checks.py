@@ -91,9 +91,36 @@ def _settable(v: ModelVariable) -> bool:
 
 INT32 = (-2**31, 2**31 - 1)  # fmi2Integer is a C int: larger values would wrap modulo 2^32
 
+#: the FMI 2.0 variable types (every one travels through the master)
+FMI2_TYPES = ("Real", "Integer", "Enumeration", "Boolean", "String")
+#: connections between different types, (output type, input type): the values are exact in the input's type
+WIDENING = frozenset({("Integer", "Real"), ("Integer", "Enumeration"), ("Enumeration", "Integer")})
+
+
+def enum_items(v: ModelVariable) -> dict[str, int]:
+    """``{item name: value}`` of an Enumeration variable's declared type (FMI 2.0: values explicit)."""
+    items = getattr(v.declaredType, "items", None) or ()
+    return {it.name: int(it.value) if it.value is not None else i + 1 for i, it in enumerate(items)}
+
+
+def _items_text(items: dict[str, int]) -> str:
+    return ", ".join(f"{n}={x}" for n, x in items.items())
+
 
 def _coerce(v: ModelVariable, value: Any, where: str, comp: str, name: str) -> Any:
+    """The value of a parameter or start value as its FMI type takes it, or SystemFileError.
+
+    Real: int or float (not bool); Integer: int; Boolean: bool or 0/1; String: str
+    without NUL; Enumeration: one of its declared items, by value (int) or by name (str).
+    """
     t = v.type
+    if t == "Enumeration" and isinstance(value, str):
+        items = enum_items(v)
+        if value not in items:
+            raise SystemFileError(f"{value!r} is not an item of its Enumeration type "
+                                  f"{getattr(v.declaredType, 'name', '?')!r} ({_items_text(items)})",
+                                  where, comp, name)
+        return items[value]
     is_int = isinstance(value, int) and not isinstance(value, bool)
     ok = {
         "Real": isinstance(value, (int, float)) and not isinstance(value, bool),
@@ -107,6 +134,15 @@ def _coerce(v: ModelVariable, value: Any, where: str, comp: str, name: str) -> A
     if is_int and t in ("Integer", "Enumeration") and not INT32[0] <= value <= INT32[1]:
         raise SystemFileError(f"value {value} is out of the 32-bit Integer range "
                               f"[{INT32[0]}, {INT32[1]}]", where, comp, name)
+    if t == "Enumeration" and value not in (items := enum_items(v)).values():
+        raise SystemFileError(f"value {value} is not an item of its Enumeration type "
+                              f"{getattr(v.declaredType, 'name', '?')!r} ({_items_text(items)})",
+                              where, comp, name)
+    if t == "Integer":
+        lo, hi = (v.min if v.min is not None else INT32[0]), (v.max if v.max is not None else INT32[1])
+        if not int(lo) <= value <= int(hi):
+            raise SystemFileError(f"value {value} is outside the variable's range [{lo}, {hi}]",
+                                  where, comp, name)
     if t == "Real":
         try:
             return float(value)
@@ -207,6 +243,25 @@ def _resolve_starts(comp, variables, where) -> tuple:
     return tuple(starts)
 
 
+def _check_types(conn, sv: ModelVariable, dv: ModelVariable, where: str, dst: str) -> None:
+    """Same type at both ends, or a :data:`WIDENING` pair; two Enumerations need the same items."""
+    if sv.type not in FMI2_TYPES or dv.type not in FMI2_TYPES:
+        raise SystemFileError(f"connection '{conn}': type {sv.type if sv.type not in FMI2_TYPES else dv.type} "
+                              f"is not an FMI 2.0 type", where, dst, dv.name)
+    if sv.type != dv.type and (sv.type, dv.type) not in WIDENING:
+        raise SystemFileError(f"type mismatch in '{conn}': {sv.type} output to {dv.type} input (allowed: the "
+                              f"same type, Integer -> Real, Integer <-> Enumeration)", where, dst, dv.name)
+    if sv.type == dv.type == "Enumeration" and enum_items(sv) != enum_items(dv):
+        raise SystemFileError(f"type mismatch in '{conn}': Enumeration items differ "
+                              f"({_items_text(enum_items(sv))} -> {_items_text(enum_items(dv))})",
+                              where, dst, dv.name)
+
+
+def _conn_dst(system: System, comps: dict, text: str) -> ModelVariable:
+    conn = next(c for c in system.connections if str(c) == text)
+    return comps[conn.dst].variables[conn.dst_var]
+
+
 def check_system(system: System) -> CheckedSystem:
     """Check a system against its FMUs.
 
@@ -214,8 +269,11 @@ def check_system(system: System) -> CheckedSystem:
     ------
     SystemFileError
         Unknown FMU file or variable, duplicate component, connection not from
-        an output to an input, type mismatch, input connected twice, unknown
-        parameter or non-parameter set, bad experiment, unknown record entry.
+        an output to an input, type mismatch (same type at both ends, or
+        :data:`WIDENING`), input connected twice, unknown parameter or
+        non-parameter set, a value that does not fit its type (an Enumeration
+        value that is not an item), bad experiment, unknown record entry, a fault
+        on a non-Real connection.
 
     Warns
     -----
@@ -255,12 +313,7 @@ def check_system(system: System) -> CheckedSystem:
         if dv.causality != "input":
             raise SystemFileError(f"connection '{conn}' must end at an input, "
                                   f"but its causality is {dv.causality}", where, d.name, dv.name)
-        if sv.type != dv.type:
-            raise SystemFileError(f"type mismatch in '{conn}': {sv.type} output to {dv.type} input",
-                                  where, d.name, dv.name)
-        if sv.type != "Real":
-            raise SystemFileError(f"connection '{conn}': only Real connections are supported "
-                                  f"(got {sv.type})", where, d.name, dv.name)
+        _check_types(conn, sv, dv, where, d.name)
         key = (d.name, dv.name)
         if key in driven:
             raise SystemFileError(f"input connected twice: from {driven[key]} and from "
@@ -281,18 +334,21 @@ def check_system(system: System) -> CheckedSystem:
         warnings.warn(msg, SystemFileWarning, stacklevel=2)
         log.debug(msg)
     check_faults(system, by_name)  # fault injection: targets, types, onsets (faults.py)
+    for i, f in enumerate(system.faults):  # a fault acts on the Real value vector only
+        if f.connection is not None and (dv := _conn_dst(system, by_name, f.connection)).type != "Real":
+            raise SystemFileError(f"fault #{i + 1} '{f.name}': connection: {f.connection!r} ends at a "
+                                  f"{dv.type} input (faults act on Real inputs only)", where)
 
-    if system.record is None:
+    if system.record is None:  # every output of every type, in model-description order
         record = tuple(f"{c.name}.{v.name}" for c in comps for v in c.md.modelVariables
-                       if v.causality == "output" and v.type == "Real")
+                       if v.causality == "output" and v.type in FMI2_TYPES)
     else:
         record = tuple(system.record)
         for ref in record:
             cname, vname = split_ref(ref, where)
             v = comp_of(cname).var(vname, where)
-            if v.type != "Real":
-                raise SystemFileError(f"record: only Real variables can be recorded (is {v.type})",
-                                      where, cname, vname)
+            if v.type not in FMI2_TYPES:
+                raise SystemFileError(f"record: type {v.type} cannot be recorded", where, cname, vname)
         if len(set(record)) != len(record):
             raise SystemFileError("record lists a variable twice", where)
     comps_t = tuple(comps)

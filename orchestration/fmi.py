@@ -22,20 +22,27 @@ import shutil
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
-__all__ = ["STATUS", "CallHook", "FmiCallError", "Functions", "Instance", "remove_unpacked", "unpack"]
+__all__ = ["CALL_TYPE", "C_TYPE", "STATUS", "CallHook", "FmiCallError", "Functions", "Instance", "remove_unpacked",
+           "unpack"]
 
 log = logging.getLogger(__name__)
 
 #: FMI 2.0 status codes by value (fmi2OK = 0 ... fmi2Pending = 5).
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 _WARNING, _FATAL = 1, 4
+
+#: FMI 2.0 variable type -> the type of its fmi2Get/fmi2Set call (an Enumeration travels as an Integer)
+CALL_TYPE = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean",
+             "String": "String"}
+#: call type -> its C element type (fmi2Boolean is a C int in FMI 2.0; a String a char pointer)
+C_TYPE = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int, "String": ctypes.c_char_p}
 
 _libc = ctypes.CDLL(None)
 _calloc = _libc.calloc
@@ -101,13 +108,17 @@ class Functions:
 
     Call as ``set_real(component, vr_array, n, double_ptr)``, ``do_step(component, t,
     h, 1)``, ``get_real(component, vr_array, n, double_ptr)``; each returns the status
-    as an ``int``, to be passed to :meth:`Instance.check` when non-zero.
+    as an ``int``, to be passed to :meth:`Instance.check` when non-zero.  ``get`` and
+    ``set`` hold the same raw functions of every call type of :data:`CALL_TYPE`
+    (``get["Integer"]`` is ``fmi2GetInteger``, with a :data:`C_TYPE` array).
     """
 
     component: int
     set_real: Callable[..., int]
     get_real: Callable[..., int]
     do_step: Callable[..., int]
+    get: Mapping[str, Callable[..., int]]
+    set: Mapping[str, Callable[..., int]]
 
 
 #: ``hook(call_name, function) -> function`` wraps each hot-path function (e.g. timing).
@@ -183,12 +194,7 @@ class Instance:
 
     def set_start(self, vtype: str, name: str, vr: int, value: Any) -> None:
         """Set one parameter or start value of FMI type ``vtype``."""
-        s = self._slave
-        setter = {"Real": s.setReal, "Integer": s.setInteger, "Enumeration": s.setInteger,
-                  "Boolean": s.setBoolean, "String": s.setString}[vtype]
-        if vtype == "String":
-            value = value.encode("utf-8")
-        self.call(f"fmi2Set{'Integer' if vtype == 'Enumeration' else vtype} ({name})", setter, [vr], [value])
+        self.set(vtype, [vr], [value], f" ({name})")
 
     def enter_initialization_mode(self) -> None:
         self.call("fmi2EnterInitializationMode", self._slave.enterInitializationMode)
@@ -196,11 +202,31 @@ class Instance:
     def exit_initialization_mode(self) -> None:
         self.call("fmi2ExitInitializationMode", self._slave.exitInitializationMode)
 
+    def get(self, vtype: str, vrs: Sequence[int]) -> list:
+        """Values of FMI type ``vtype`` in one checked call (float, int, bool, or bytes for a String)."""
+        ct = CALL_TYPE[vtype]
+        n = len(vrs)
+        buf = (C_TYPE[ct] * n)()
+        self.call(f"fmi2Get{ct}", getattr(self._slave, f"fmi2Get{ct}"), self._slave.component,
+                  (ctypes.c_uint * n)(*vrs), n, buf)
+        if ct == "String":
+            return [v if v is not None else b"" for v in buf]  # copied: the FMU's pointers die at its next call
+        return [bool(v) for v in buf] if ct == "Boolean" else list(buf)
+
+    def set(self, vtype: str, vrs: Sequence[int], values: Sequence[Any], what: str = "") -> None:
+        """Set values of FMI type ``vtype`` in one checked call (a String as str or bytes, passed unchanged)."""
+        ct = CALL_TYPE[vtype]
+        n = len(vrs)
+        if ct == "String":
+            values = [v.encode("utf-8") if isinstance(v, str) else v for v in values]
+        self.call(f"fmi2Set{ct}{what}", getattr(self._slave, f"fmi2Set{ct}"), self._slave.component,
+                  (ctypes.c_uint * n)(*vrs), n, (C_TYPE[ct] * n)(*values))
+
     def get_reals(self, vrs: Sequence[int]) -> list[float]:
-        return self.call("fmi2GetReal", self._slave.getReal, list(vrs))
+        return self.get("Real", vrs)
 
     def set_reals(self, vrs: Sequence[int], values: Sequence[float]) -> None:
-        self.call("fmi2SetReal", self._slave.setReal, list(vrs), list(values))
+        self.set("Real", vrs, values)
 
     def terminate(self) -> None:
         self.call("fmi2Terminate", self._slave.terminate)
@@ -209,10 +235,13 @@ class Instance:
         """The hot-path functions, each passed through ``hook`` once if given."""
         f = self._slave._functions  # the only read of fmpy's private table
         names = ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep")
-        raw = [f[n] for n in names]
+        typed = [f"fmi2{op}{ct}" for ct in ("Integer", "Boolean", "String") for op in ("Get", "Set")]
+        raw = {n: f[n] for n in names + tuple(typed)}
         if hook is not None:
-            raw = [hook(n, fn) for n, fn in zip(names, raw)]
-        return Functions(self._slave.component, *raw)
+            raw = {n: hook(n, fn) for n, fn in raw.items()}
+        return Functions(self._slave.component, *(raw[n] for n in names),
+                         get={ct: raw[f"fmi2Get{ct}"] for ct in ("Real", "Integer", "Boolean", "String")},
+                         set={ct: raw[f"fmi2Set{ct}"] for ct in ("Real", "Integer", "Boolean", "String")})
 
     def free(self) -> None:
         """Free the instance and unload its library (skipped after fmi2Fatal, as FMI 2.0 requires)."""

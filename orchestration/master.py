@@ -40,7 +40,7 @@ import numpy as np
 from .checks import CheckedSystem, check_system
 from .faults import FaultInjector, make_injector
 from .fmi import FmiCallError, Instance, remove_unpacked, unpack
-from .results import ArrayRecorder, CsvRecorder, Recorder, Tee, to_structured
+from .results import ArrayRecorder, CsvRecorder, Recorder, Tee
 from .schedule import LoopStop, build_layout, build_plans, first_non_finite, gauss_seidel_order, run_loop
 from .system import System
 
@@ -242,13 +242,15 @@ class Master:
             hook = CallTimer()
         layout = build_layout(chk, self.order)
         values = np.zeros(max(len(layout.names), 1))  # the plans hold raw pointers into it
+        texts = [b""] * len(values)  # the String entries' texts (schedule.TypedIO)
+        types = layout.record_types
         # fault injection: a new injector per run (it holds state); None without faults
         faults = make_injector(self.system, {key: i for i, key in enumerate(layout.names)})
         csv = Path(out_csv) if out_csv is not None else None
-        memory = ArrayRecorder(chk.record, layout.record_idx, n + 1) if keep_rows else None
+        memory = ArrayRecorder(chk.record, layout.record_idx, n + 1, types, texts) if keep_rows else None
         recs: list[Recorder] = [memory] if memory is not None else []
         if csv is not None:  # created (truncated) before any FMU runs: never a stale file from another run
-            recs.append(CsvRecorder(csv, chk.record, layout.record_idx, flush_every))
+            recs.append(CsvRecorder(csv, chk.record, layout.record_idx, flush_every, types, texts))
         recorder = (recs[0] if len(recs) == 1 else Tee(*recs) if recs
                     else Recorder(chk.record, layout.record_idx))  # nothing kept: rows counted
         folders: dict[Path, Path] = {}
@@ -262,16 +264,20 @@ class Master:
                         folders[key] = unpack(key)
                     instances.append(Instance(c.name, c.md.guid, c.md.coSimulation.modelIdentifier, folders[key]))
                 self._initialize(instances, t0, exp.stop, faults)
-                plans = build_plans(layout, chk, instances, values, hook)
+                plans = build_plans(layout, chk, instances, values, hook, texts)
                 if stop[0]:
                     raise LoopStop(t0)
                 for p in plans:
                     p.instance.check("fmi2GetReal", p.get_real(p.component, p.out_vr, p.n_out, p.out_ptr))
+                    if p.typed_get is not None:
+                        p.typed_get()
                 for p in plans:
                     if p.n_in:
                         p.in_view[:] = values[p.src_idx]
                         if faults is not None:
                             faults.apply(values, p.instance.name, 0)
+                    if p.typed_gather is not None:
+                        p.typed_gather()
                 if exp.algorithm == "jacobi":
                     recorder.record(t0, values)  # row 0: the values after initialization
                     if (bad := first_non_finite(values)) is not None:
@@ -292,8 +298,8 @@ class Master:
                 for inst in instances:
                     inst.free()
                 remove_unpacked(list(folders.values()))
-        return memory.result() if memory is not None else to_structured(np.zeros((0, 1 + len(chk.record))),
-                                                                       chk.record)
+        return memory.result() if memory is not None else ArrayRecorder(chk.record, layout.record_idx, 0,
+                                                                        types, texts).result()
 
     @staticmethod
     def _error(stop: LoopStop, layout, values, recorder: Recorder, memory, csv, signum: int) -> Exception:
@@ -322,10 +328,13 @@ class Master:
         by_name = {c.name: (inst, c) for inst, c in zip(instances, chk.components)}
         for conn in self.system.connections:
             (si, sc), (di, dc) = by_name[conn.src], by_name[conn.dst]
-            value = si.get_reals([sc.variables[conn.src_var].valueReference])
-            if faults is not None:
-                value = [faults.apply_one(conn.dst, conn.dst_var, value[0], 0)]
-            di.set_reals([dc.variables[conn.dst_var].valueReference], value)
+            sv, dv = sc.variables[conn.src_var], dc.variables[conn.dst_var]
+            value = si.get(sv.type, [sv.valueReference])  # each type through its own call (checks' rules)
+            if dv.type == "Real":
+                value = [float(value[0])]  # Real <- Integer widens here
+                if faults is not None:
+                    value = [faults.apply_one(conn.dst, conn.dst_var, value[0], 0)]
+            di.set(dv.type, [dv.valueReference], value)
         for inst in instances:
             inst.exit_initialization_mode()
 

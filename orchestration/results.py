@@ -9,6 +9,16 @@ Two recorders, used alone or together (:class:`Tee`):
 * :class:`CsvRecorder` streams rows to the CSV, a block at a time (memory does not
   grow with the run's length);
 * :class:`ArrayRecorder` keeps every row in memory (the API's default).
+
+Other FMI types (a recorder's ``types``: the FMI type of each column).  In the CSV an
+Integer or an Enumeration is written as a decimal integer, a Boolean as ``0``/``1``, a
+String as its text, always quoted (RFC 4180: ``"a ""b"", c"``; commas, quotes and line
+breaks survive; read it back with :func:`read_csv` or Python's :mod:`csv`).  In the
+in-memory array Integer, Enumeration and Boolean columns are float64 (exact: 32-bit
+integers, Booleans 0.0/1.0) and a String column is an object column of ``str``.  The
+value vector holds a String entry's text in the parallel list ``texts`` (bytes, decoded
+as UTF-8, invalid bytes replaced).  An all-Real recorder takes the same paths as before
+other types were supported (same bytes in the CSV).
 """
 
 from __future__ import annotations
@@ -25,7 +35,14 @@ try:  # fast, exact shortest float formatting (Ryu) of a whole block in C
 except ImportError:  # pragma: no cover - declared dependency; the numpy path is exact too
     orjson = None
 
-__all__ = ["ArrayRecorder", "CsvRecorder", "Recorder", "Tee", "format_block", "read_csv", "to_structured"]
+__all__ = ["ArrayRecorder", "CsvRecorder", "Recorder", "Tee", "format_block", "format_rows", "read_csv",
+           "to_structured"]
+
+_INTEGRAL = ("Integer", "Enumeration", "Boolean")  # written as decimal integers
+
+
+def _text(b: bytes) -> str:
+    return b.decode("utf-8", "replace")
 
 
 def to_structured(rows: np.ndarray, names: Sequence[str]) -> np.ndarray:
@@ -33,6 +50,28 @@ def to_structured(rows: np.ndarray, names: Sequence[str]) -> np.ndarray:
     dtype = np.dtype([("time", np.float64)] + [(n, np.float64) for n in names])
     rows = np.ascontiguousarray(rows, dtype=np.float64)
     return rows.view(dtype).reshape(rows.shape[0])
+
+
+def format_rows(block: np.ndarray, types: Sequence[str], strings: Sequence[Sequence[bytes]]) -> bytes:
+    """CSV lines of a block with non-Real columns (``types``: FMI type of each column after ``time``).
+
+    ``strings[r]`` holds row ``r``'s String cells in column order (their float cells are
+    ignored).  Reals keep the exact shortest digits (``repr``), integral types are written
+    as integers, Strings always quoted (RFC 4180) by :mod:`csv`.
+    """
+    if not len(block):
+        return b""
+    integral = [j + 1 for j, t in enumerate(types) if t in _INTEGRAL]
+    text_cols = [j + 1 for j, t in enumerate(types) if t == "String"]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n", quoting=csv.QUOTE_NONNUMERIC)
+    for row, texts in zip(block.tolist(), strings):
+        for j in integral:
+            row[j] = int(row[j])
+        for j, b in zip(text_cols, texts):
+            row[j] = _text(b)
+        w.writerow(row)
+    return buf.getvalue().encode("utf-8")
 
 
 def format_block(block: np.ndarray) -> bytes:
@@ -63,12 +102,30 @@ class Recorder:
         Column names after ``time``.
     columns : array of int
         Entries of the value vector recorded, in ``names`` order.
+    types : sequence of str, optional
+        FMI type of each column (default: all Real).
+    texts : list of bytes, optional
+        The value vector's String texts (indexed like it); needed if ``types`` has a String.
     """
 
-    def __init__(self, names: Sequence[str], columns: np.ndarray):
+    def __init__(self, names: Sequence[str], columns: np.ndarray, types: Sequence[str] | None = None,
+                 texts: list | None = None):
         self.names = tuple(names)
         self.columns = np.asarray(columns, dtype=np.intp)
+        self.types = tuple(types) if types is not None else ("Real",) * len(self.names)
+        if len(self.types) != len(self.names):
+            raise ValueError(f"{len(self.types)} types for {len(self.names)} columns")
+        self.typed = any(t != "Real" for t in self.types)
+        #: entries of the value vector whose texts are recorded (String columns, in order)
+        self.text_entries = [int(i) for i, t in zip(self.columns, self.types) if t == "String"]
+        if self.text_entries and texts is None:
+            raise ValueError("String columns need the texts list")
+        self.texts = texts
         self.rows = 0  # rows recorded
+
+    def _row_texts(self) -> list[bytes]:
+        texts = self.texts
+        return [texts[i] for i in self.text_entries]
 
     def record(self, t: float, values: np.ndarray) -> None:
         """Take one row (the base class only counts it)."""
@@ -82,22 +139,44 @@ class Recorder:
 
 
 class ArrayRecorder(Recorder):
-    """Every row in memory, in one array allocated for ``capacity`` rows."""
+    """Every row in memory, in one array allocated for ``capacity`` rows.
 
-    def __init__(self, names: Sequence[str], columns: np.ndarray, capacity: int):
-        super().__init__(names, columns)
+    String columns (if any) are kept as bytes per row and decoded by :meth:`result`.
+    """
+
+    def __init__(self, names: Sequence[str], columns: np.ndarray, capacity: int,
+                 types: Sequence[str] | None = None, texts: list | None = None):
+        super().__init__(names, columns, types, texts)
         self._rows = np.zeros((capacity, 1 + len(self.names)))
+        self._texts: list[list[bytes]] = []
 
     def record(self, t: float, values: np.ndarray) -> None:
         row = self._rows[self.rows]
         row[0] = t
         row[1:] = values[self.columns]
+        if self.text_entries:
+            self._texts.append(self._row_texts())
         self.rows += 1
 
     def result(self) -> np.ndarray:
-        """Structured array of the rows recorded so far (a copy if the run stopped early)."""
+        """Structured array of the rows recorded so far (a copy if the run stopped early).
+
+        Float64 fields, except an object field of ``str`` per String column."""
         rows = self._rows if self.rows == len(self._rows) else self._rows[:self.rows].copy()
-        return to_structured(rows, self.names)
+        if "String" not in self.types:
+            return to_structured(rows, self.names)
+        dtype = np.dtype([("time", np.float64)] + [(n, object if t == "String" else np.float64)
+                                                    for n, t in zip(self.names, self.types)])
+        out = np.zeros(self.rows, dtype=dtype)
+        out["time"] = rows[:, 0]
+        k = 0
+        for j, (n, t) in enumerate(zip(self.names, self.types)):
+            if t == "String":
+                out[n] = [_text(r[k]) for r in self._texts[:self.rows]]
+                k += 1
+            else:
+                out[n] = rows[:, j + 1]
+        return out
 
 
 class CsvRecorder(Recorder):
@@ -111,8 +190,10 @@ class CsvRecorder(Recorder):
         Rows formatted and written together: a killed run loses at most this many.
     """
 
-    def __init__(self, path: str | Path, names: Sequence[str], columns: np.ndarray, block: int = 100):
-        super().__init__(names, columns)
+    def __init__(self, path: str | Path, names: Sequence[str], columns: np.ndarray, block: int = 100,
+                 types: Sequence[str] | None = None, texts: list | None = None):
+        super().__init__(names, columns, types, texts)
+        self._texts: list[list[bytes]] = []
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._buf = np.zeros((max(int(block), 1), 1 + len(self.names)))
@@ -127,6 +208,8 @@ class CsvRecorder(Recorder):
         row = self._buf[self._pending]
         row[0] = t
         row[1:] = values[self.columns]
+        if self.text_entries:
+            self._texts.append(self._row_texts())
         self._pending += 1
         self.rows += 1
         if self._pending == len(self._buf):
@@ -134,7 +217,13 @@ class CsvRecorder(Recorder):
 
     def flush(self) -> None:
         if self._pending and not self._f.closed:
-            self._f.write(format_block(self._buf[:self._pending]))
+            block = self._buf[:self._pending]
+            if self.typed:
+                texts = self._texts if self.text_entries else [()] * len(block)
+                self._f.write(format_rows(block, self.types, texts))
+                self._texts = []
+            else:
+                self._f.write(format_block(block))
             self._f.flush()
             self._pending = 0
 
@@ -148,7 +237,7 @@ class Tee(Recorder):
     """Hand each row to several recorders."""
 
     def __init__(self, *recorders: Recorder):
-        super().__init__(recorders[0].names, recorders[0].columns)
+        super().__init__(recorders[0].names, recorders[0].columns, recorders[0].types, recorders[0].texts)
         self.recorders = recorders
 
     def record(self, t: float, values: np.ndarray) -> None:
@@ -165,11 +254,35 @@ class Tee(Recorder):
             r.close()
 
 
-def read_csv(path: str | Path) -> np.ndarray:
-    """Read a result CSV back as a structured array (column names kept verbatim)."""
-    with open(path, newline="") as f:
+def read_csv(path: str | Path, strings: Sequence[str] = ()) -> np.ndarray:
+    """Read a result CSV back as a structured array (column names kept verbatim).
+
+    Float64 fields; the columns named in ``strings``, and any column with a cell that is
+    not a number, are object fields of ``str`` (String columns, :mod:`csv` unquoting).
+    """
+    with open(path, newline="", encoding="utf-8") as f:
         names = next(csv.reader(f))
         rest = f.read()
-    data = (np.loadtxt(io.StringIO(rest), delimiter=",", ndmin=2) if rest.strip()
-            else np.empty((0, len(names))))
-    return to_structured(data, names[1:])
+    if not strings and '"' not in rest:  # no String column written (they are always quoted)
+        try:
+            data = (np.loadtxt(io.StringIO(rest), delimiter=",", ndmin=2) if rest.strip()
+                    else np.empty((0, len(names))))
+            return to_structured(data, names[1:])
+        except ValueError:
+            pass
+    rows = list(csv.reader(io.StringIO(rest, newline="")))
+    cols = list(zip(*rows)) if rows else [()] * len(names)
+    fields, data = [], []
+    for j, (n, col) in enumerate(zip(names, cols)):
+        try:
+            if n in strings:
+                raise ValueError
+            data.append(np.array([float(x) for x in col], dtype=np.float64))
+            fields.append((n, np.float64))
+        except ValueError:
+            data.append(np.array(list(col), dtype=object))
+            fields.append((n, object))
+    out = np.zeros(len(rows), dtype=np.dtype(fields))
+    for (n, _), d in zip(fields, data):
+        out[n] = d
+    return out

@@ -15,7 +15,7 @@ from ``t_k`` with inputs that all belong to ``t_k``; then all outputs are read.
 from the outputs read after the previous step, then every FMU steps, then all outputs
 are read (a feedthrough output lags one step); row ``k + 1`` is recorded.
 
-Hot path: per FMU and step one ``fmi2SetReal`` (if it has connected inputs), one
+Hot path: per FMU and step one ``fmi2SetReal`` (if it has connected Real inputs), one
 ``fmi2DoStep`` and one ``fmi2GetReal`` on the raw functions, with value-reference
 arrays built once; ``fmi2GetReal`` writes straight into one value vector
 ``[outputs read | inputs set]``, and each input block is gathered from it with one
@@ -24,6 +24,14 @@ Injected faults (:mod:`~ftcfmu.orchestration.faults`) change an input block righ
 it is gathered, before its ``fmi2SetReal``; a component no fault reaches keeps ``None``
 there (no call).  After each row the value vector is checked to be finite (one dot product with
 zeros, nan iff some entry is nan or inf; the entry is located only then).
+
+Other FMI types (:class:`TypedIO`): every variable has one entry of the value vector.
+Integer, Enumeration and Boolean values are held there as floats (exact: 32-bit
+integers, Booleans 0/1); a String entry holds 0.0 there and its text (bytes) in the
+parallel list ``texts``.  Per FMU each type's outputs and inputs are contiguous blocks
+after its Real ones, and each block is one ``fmi2Get/Set{Integer,Boolean,String}`` per
+step (Integer and Enumeration share ``fmi2GetInteger``), through a C buffer converted
+by one numpy copy.  An all-Real FMU has no such block: its plan keeps ``None`` there.
 """
 
 from __future__ import annotations
@@ -39,12 +47,15 @@ import numpy as np
 
 from .checks import CheckedSystem
 from .faults import FaultInjector
-from .fmi import CallHook, FmiCallError, Instance
+from .fmi import CALL_TYPE, C_TYPE, CallHook, FmiCallError, Functions, Instance
 from .results import Recorder
 from .system import SystemFileError, SystemFileWarning, split_ref
 
-__all__ = ["Layout", "LoopStop", "Plan", "build_layout", "build_plans", "first_non_finite", "gauss_seidel_order",
-           "run_loop"]
+__all__ = ["Layout", "LoopStop", "Plan", "TypedIO", "build_layout", "build_plans", "first_non_finite",
+           "gauss_seidel_order", "run_loop"]
+
+#: call types in the order of their blocks within a component's outputs and inputs
+_BLOCKS = ("Real", "Integer", "Boolean", "String")
 
 log = logging.getLogger(__name__)
 
@@ -131,6 +142,11 @@ class Plan:
     src_idx: np.ndarray
     #: some output depends directly on an input (re-read after setting inputs)
     feedthrough: bool
+    #: non-Real blocks (:class:`TypedIO` methods), None for none: gather + set the inputs,
+    #: get the outputs, gather the inputs only (after initialization)
+    typed_set: Callable[[], None] | None = None
+    typed_get: Callable[[], None] | None = None
+    typed_gather: Callable[[], None] | None = None
 
 
 @dataclass(frozen=True)
@@ -146,22 +162,35 @@ class Layout:
     record_idx: np.ndarray
     #: Gauss-Seidel: components (indices) with an input from themselves or a later one in the order
     late: tuple[int, ...]
+    #: FMI type of each entry (an input's own type, whatever its source's)
+    types: tuple[str, ...] = ()
 
     def index(self, component: str, variable: str) -> int:
         return self.names.index((component, variable))
 
+    @property
+    def record_types(self) -> tuple[str, ...]:
+        """FMI type of each recorded column."""
+        return tuple(self.types[i] for i in self.record_idx)
+
 
 def build_layout(checked: CheckedSystem, order: Sequence[int]) -> Layout:
-    """Lay out the value vector: every Real output is read, and every recorded variable
-    that is not a connected input (a connected input is recorded from the value set)."""
+    """Lay out the value vector: every output is read, and every recorded variable that
+    is not a connected input (a connected input is recorded from the value set).
+
+    Per component the Real entries come first (an all-Real system's layout is the same
+    as before other types were supported), then one block per call type."""
     conns = checked.system.connections
     connected = {(c.dst, c.dst_var) for c in conns}
     wanted = {split_ref(r) for r in checked.record}
-    reads = [tuple(v.name for v in c.md.modelVariables
-                   if v.type == "Real" and (v.causality == "output" or
-                                             ((c.name, v.name) in wanted and (c.name, v.name) not in connected)))
+    reads = [tuple(v.name for b in _BLOCKS for v in c.md.modelVariables
+                   if CALL_TYPE.get(v.type) == b and (v.causality == "output" or
+                                                      ((c.name, v.name) in wanted and (c.name, v.name) not in connected)))
              for c in checked.components]
-    ins = [[(cn.dst_var, (cn.src, cn.src_var)) for cn in conns if cn.dst == c.name] for c in checked.components]
+    # inputs in connection order within each call type's block (sorted() is stable)
+    ins = [sorted([(cn.dst_var, (cn.src, cn.src_var)) for cn in conns if cn.dst == c.name],
+                  key=lambda e, c=c: _BLOCKS.index(CALL_TYPE[c.variables[e[0]].type]))
+           for c in checked.components]
     names = [(c.name, nm) for c, rd in zip(checked.components, reads) for nm in rd]
     names += [(c.name, nm) for c, lst in zip(checked.components, ins) for nm, _ in lst]
     pos = {key: i for i, key in enumerate(names)}
@@ -171,34 +200,131 @@ def build_layout(checked: CheckedSystem, order: Sequence[int]) -> Layout:
     late = tuple(i for i in order
                  if any(rank[comp_of[cn.src]] >= rank[i] for cn in conns if cn.dst == checked.components[i].name))
     record_idx = np.array([pos[split_ref(r)] for r in checked.record], dtype=np.intp)
-    return Layout(tuple(names), tuple(reads), inputs, record_idx, late)
+    comp_by = {c.name: c for c in checked.components}
+    types = tuple(comp_by[cn].variables[vn].type for cn, vn in names)
+    return Layout(tuple(names), tuple(reads), inputs, record_idx, late, types)
 
 
 def _vr_array(vrs: Sequence[int]) -> ctypes.Array:
     return (ctypes.c_uint * len(vrs))(*vrs)
 
 
+class TypedIO:
+    """One FMU's non-Real blocks: at most one ``fmi2Get``/``fmi2Set`` per call type and step.
+
+    Parameters
+    ----------
+    instance : Instance
+        For the status check.
+    fns : Functions
+        Its raw functions (``fns.get[call type]``, ``fns.set[...]``).
+    outs : sequence of (call type, value references, first entry)
+        Output blocks read into ``values[first:first + n]`` (Strings into ``texts``).
+    ins : sequence of (call type, value references, first entry, source entries)
+        Input blocks: gathered into ``values[first:first + n]`` (``texts``) from the sources, then set.
+    values : numpy.ndarray
+        The value vector.
+    texts : list of bytes
+        The String entries' texts, indexed like ``values``.
+    """
+
+    def __init__(self, instance: Instance, fns: Functions, outs: Sequence[tuple], ins: Sequence[tuple],
+                 values: np.ndarray, texts: list):
+        self.instance, self.component, self.values, self.texts = instance, fns.component, values, texts
+        self.outs = [self._block(fns.get[ct], ct, vrs, first) for ct, vrs, first in outs]
+        self.ins = [self._block(fns.set[ct], ct, vrs, first) + (np.asarray(src, dtype=np.intp),)
+                    for ct, vrs, first, src in ins]
+
+    @staticmethod
+    def _block(fn, ct: str, vrs: Sequence[int], first: int) -> tuple:
+        n = len(vrs)
+        buf = (C_TYPE[ct] * n)()
+        view = None if ct == "String" else np.ctypeslib.as_array(buf)  # int32 view of the C buffer
+        return fn, ct, _vr_array(vrs), n, buf, view, first
+
+    def get(self) -> None:
+        """Read every non-Real output block into the value vector (Booleans as 0/1)."""
+        values, texts, c, check = self.values, self.texts, self.component, self.instance.check
+        for fn, ct, vr, n, buf, view, o0 in self.outs:
+            st = fn(c, vr, n, buf)
+            if st:
+                check(f"fmi2Get{ct}", st)
+            if view is None:
+                texts[o0:o0 + n] = [v if v is not None else b"" for v in buf]
+            elif ct == "Boolean":
+                values[o0:o0 + n] = view != 0  # fmi2True is 1; any other non-zero counts as true too
+            else:
+                values[o0:o0 + n] = view
+
+    def gather(self) -> None:
+        """Copy every non-Real input block from its sources (no FMI call)."""
+        values, texts = self.values, self.texts
+        for fn, ct, vr, n, buf, view, i0, src in self.ins:
+            if view is None:
+                texts[i0:i0 + n] = [texts[j] for j in src]
+            else:
+                values[i0:i0 + n] = values[src]
+
+    def set(self) -> None:
+        """Gather, then set every non-Real input block."""
+        self.gather()
+        values, texts, c, check = self.values, self.texts, self.component, self.instance.check
+        for fn, ct, vr, n, buf, view, i0, src in self.ins:
+            if view is None:
+                buf[:] = texts[i0:i0 + n]  # the array keeps the bytes alive during the call
+            else:
+                view[:] = values[i0:i0 + n]  # exact: integer-valued floats (a Real source only via checks' rules)
+            st = fn(c, vr, n, buf)
+            if st:
+                check(f"fmi2Set{ct}", st)
+
+
+def _blocks(layout: Layout, comp: str, entries: Sequence[str], c) -> list[tuple[str, list[str], int]]:
+    """Consecutive runs of one call type among a component's entries: ``(call type, names, first entry)``."""
+    runs: list[tuple[str, list[str], int]] = []
+    for nm in entries:
+        ct = CALL_TYPE[c.variables[nm].type]
+        if runs and runs[-1][0] == ct:
+            runs[-1][1].append(nm)
+        else:
+            runs.append((ct, [nm], 0))
+    return [(ct, nms, layout.index(comp, nms[0])) for ct, nms, _ in runs]
+
+
 def build_plans(layout: Layout, checked: CheckedSystem, instances: Sequence[Instance], values: np.ndarray,
-                hook: CallHook | None = None) -> tuple[Plan, ...]:
-    """Each FMU's plan over the value vector ``values`` (kept alive by the caller: the plans point into it)."""
+                hook: CallHook | None = None, texts: list | None = None) -> tuple[Plan, ...]:
+    """Each FMU's plan over the value vector ``values`` (kept alive by the caller: the plans point into it).
+
+    ``texts`` (as long as ``values``) holds the String entries; needed only if there are some."""
     assert values.shape == (max(len(layout.names), 1),) and values.flags.c_contiguous
     base = values.ctypes.data
     dptr = ctypes.POINTER(ctypes.c_double)
     plans = []
-    for inst, c, rd, ins in zip(instances, checked.components, layout.reads, layout.inputs):
+    for inst, c, rd_all, ins_all in zip(instances, checked.components, layout.reads, layout.inputs):
+        outs = _blocks(layout, c.name, rd_all, c)
+        inb = _blocks(layout, c.name, [nm for nm, _ in ins_all], c)
+        src_of = dict(ins_all)
+        rd = outs[0][1] if outs and outs[0][0] == "Real" else []
+        ins = [(nm, src_of[nm]) for nm in (inb[0][1] if inb and inb[0][0] == "Real" else [])]
         o0 = layout.index(c.name, rd[0]) if rd else 0
         i0 = layout.index(c.name, ins[0][0]) if ins else 0
         fns = inst.functions(hook)
         ft = c.feedthrough_inputs
+        vrs = lambda nms: [c.variables[nm].valueReference for nm in nms]  # noqa: E731
+        t_out = [(ct, vrs(nms), first) for ct, nms, first in outs if ct != "Real"]
+        t_in = [(ct, vrs(nms), first, [src_of[nm] for nm in nms]) for ct, nms, first in inb if ct != "Real"]
+        typed = TypedIO(inst, fns, t_out, t_in, values, texts) if t_out or t_in else None
         plans.append(Plan(
             instance=inst, component=fns.component,
             set_real=fns.set_real, get_real=fns.get_real, do_step=fns.do_step,
-            out_vr=_vr_array([c.variables[nm].valueReference for nm in rd]), n_out=len(rd),
+            out_vr=_vr_array(vrs(rd)), n_out=len(rd),
             out_ptr=ctypes.cast(base + 8 * o0, dptr),
-            in_vr=_vr_array([c.variables[nm].valueReference for nm, _ in ins]), n_in=len(ins),
+            in_vr=_vr_array(vrs(nm for nm, _ in ins)), n_in=len(ins),
             in_ptr=ctypes.cast(base + 8 * i0, dptr), in_view=values[i0:i0 + len(ins)],
             src_idx=np.array([src for _, src in ins], dtype=np.intp),
-            feedthrough=ft is None or bool(ft)))
+            feedthrough=ft is None or bool(ft),
+            typed_set=typed.set if t_in else None, typed_get=typed.get if t_out else None,
+            typed_gather=typed.gather if t_in else None))
     return tuple(plans)
 
 
@@ -260,17 +386,19 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
     zeros = np.zeros_like(values)
     # bind the named fields to locals once (attribute look-ups cost more than the calls)
     visit = [(p.component, p.set_real, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.n_in, p.in_vr, p.in_ptr,
-              p.in_view, p.src_idx, p.feedthrough, p.instance, fault_of[i])
+              p.in_view, p.src_idx, p.feedthrough, p.instance, fault_of[i], p.typed_set, p.typed_get)
              for i, p in ((i, plans[i]) for i in order)]
-    late = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance, fault_of[i])
-            for i, p in ((i, plans[i]) for i in late) if p.n_in]
-    step = [(p.component, p.do_step, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance)
+    late = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance, fault_of[i],
+             p.typed_set)
+            for i, p in ((i, plans[i]) for i in late) if p.n_in or p.typed_set is not None]
+    step = [(p.component, p.do_step, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance, p.typed_get)
             for p in (plans[i] for i in order)]
     t = t0
     try:
         for k in range(n + 1):
             t = t0 + k * h
-            for c, set_real, get_real, out_vr, n_out, out_ptr, n_in, in_vr, in_ptr, in_view, src, ft, inst, fa in visit:
+            for (c, set_real, get_real, out_vr, n_out, out_ptr, n_in, in_vr, in_ptr, in_view, src, ft, inst, fa,
+                 tset, tget) in visit:
                 if n_in:
                     in_view[:] = values[src]
                     if fa is not None:
@@ -278,17 +406,24 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
                     st = set_real(c, in_vr, n_in, in_ptr)
                     if st:
                         inst.check("fmi2SetReal", st)
+                if tset is not None:
+                    tset()
                 if ft:
                     st = get_real(c, out_vr, n_out, out_ptr)
                     if st:
                         inst.check("fmi2GetReal", st)
-            for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst, fa in late:
-                in_view[:] = values[src]
-                if fa is not None:  # the late set at the same k: recomputed from the new true value
-                    fa(values, k)
-                st = set_real(c, in_vr, n_in, in_ptr)
-                if st:
-                    inst.check("fmi2SetReal", st)
+                    if tget is not None:
+                        tget()
+            for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst, fa, tset in late:
+                if n_in:
+                    in_view[:] = values[src]
+                    if fa is not None:  # the late set at the same k: recomputed from the new true value
+                        fa(values, k)
+                    st = set_real(c, in_vr, n_in, in_ptr)
+                    if st:
+                        inst.check("fmi2SetReal", st)
+                if tset is not None:
+                    tset()
             record(t, values)
             # values @ 0 is 0 when every entry is finite, nan otherwise (never overflows)
             if not isfinite(dot(values, zeros)):
@@ -297,14 +432,16 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
                 raise LoopStop(t)
             if k == n:
                 break
-            for c, do_step, get_real, out_vr, n_out, out_ptr, inst in step:
+            for c, do_step, get_real, out_vr, n_out, out_ptr, inst, tget in step:
                 st = do_step(c, t, h, 1)
                 if st:
                     inst.check("fmi2DoStep", st)
-            for c, do_step, get_real, out_vr, n_out, out_ptr, inst in step:
+            for c, do_step, get_real, out_vr, n_out, out_ptr, inst, tget in step:
                 st = get_real(c, out_vr, n_out, out_ptr)
                 if st:
                     inst.check("fmi2GetReal", st)
+                if tget is not None:
+                    tget()
     except FmiCallError as e:
         raise LoopStop(t, error=e) from None
 
@@ -313,28 +450,34 @@ def _jacobi(plans, values, t0, h, n, recorder, stop, fault_of) -> None:
     record = recorder.record
     isfinite, dot = math.isfinite, np.dot
     zeros = np.zeros_like(values)
-    sets = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance, fa)
-            for p, fa in zip(plans, fault_of) if p.n_in]
-    step = [(p.component, p.do_step, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance) for p in plans]
+    sets = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance, fa, p.typed_set)
+            for p, fa in zip(plans, fault_of) if p.n_in or p.typed_set is not None]
+    step = [(p.component, p.do_step, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance, p.typed_get)
+            for p in plans]
     t = t0
     try:
         for k in range(n):
             t = t0 + k * h
-            for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst, fa in sets:
-                in_view[:] = values[src]
-                if fa is not None:
-                    fa(values, k)
-                st = set_real(c, in_vr, n_in, in_ptr)
-                if st:
-                    inst.check("fmi2SetReal", st)
-            for c, do_step, get_real, out_vr, n_out, out_ptr, inst in step:
+            for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst, fa, tset in sets:
+                if n_in:
+                    in_view[:] = values[src]
+                    if fa is not None:
+                        fa(values, k)
+                    st = set_real(c, in_vr, n_in, in_ptr)
+                    if st:
+                        inst.check("fmi2SetReal", st)
+                if tset is not None:
+                    tset()
+            for c, do_step, get_real, out_vr, n_out, out_ptr, inst, tget in step:
                 st = do_step(c, t, h, 1)
                 if st:
                     inst.check("fmi2DoStep", st)
-            for c, do_step, get_real, out_vr, n_out, out_ptr, inst in step:
+            for c, do_step, get_real, out_vr, n_out, out_ptr, inst, tget in step:
                 st = get_real(c, out_vr, n_out, out_ptr)
                 if st:
                     inst.check("fmi2GetReal", st)
+                if tget is not None:
+                    tget()
             t = t0 + (k + 1) * h
             record(t, values)
             # values @ 0 is 0 when every entry is finite, nan otherwise (never overflows)
