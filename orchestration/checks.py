@@ -336,8 +336,8 @@ def check_system(system: System) -> CheckedSystem:
     check_faults(system, by_name)  # fault injection: targets, types, onsets (faults.py)
     for i, f in enumerate(system.faults):  # a fault acts on the Real value vector only
         if f.connection is not None and (dv := _conn_dst(system, by_name, f.connection)).type != "Real":
-            raise SystemFileError(f"fault #{i + 1} '{f.name}': connection: {f.connection!r} ends at a "
-                                  f"{dv.type} input (faults act on Real inputs only)", where)
+            raise SystemFileError(f"fault #{i + 1} '{f.name}': connection: {f.connection!r} ends at an input "
+                                  f"of type {dv.type} (faults act on Real inputs only)", where)
 
     if system.record is None:  # every output of every type, in model-description order
         record = tuple(f"{c.name}.{v.name}" for c in comps for v in c.md.modelVariables

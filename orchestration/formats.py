@@ -22,6 +22,12 @@ Simulation Platform one (``osp:FixedStepAlgorithm baseStepSize``, read by
 libcosim) and ``org.ftcfmu`` (step, algorithm, order, recorded variables, and the
 injected faults as ``ftcfmu:Fault`` elements, see :mod:`ftcfmu.orchestration.faults`;
 libcosim and fmpy ignore it).
+Typed values: ``ssv:Real/Integer/Boolean/String`` carry the value's text (a Boolean
+``true``/``false``); an Enumeration parameter is an ``ssv:Enumeration`` whose value is
+the item *name* (SSP 1.0), its connector an ``ssc:Enumeration name=...`` that refers to
+an ``ssc:Enumeration`` (items and values) under the root's ``ssd:Enumerations``.
+Reading keeps an Enumeration value as its item name; the checks turn it into the
+item's value (:func:`ftcfmu.orchestration.checks.check_system`).
 Every connector has a type element (libcosim requires it) and the XML prefixes
 are exactly ``ssd:``, ``ssc:``, ``ssv:`` (libcosim matches tag names
 literally).  Reading uses :func:`fmpy.ssp.ssd.read_ssd`, then the parameter
@@ -63,7 +69,8 @@ NS = {
 for _p, _u in NS.items():
     ET.register_namespace(_p, _u)
 
-SSP_TYPES = ("Real", "Integer", "Boolean", "String")
+#: the connector and parameter types of SSP 1.0 that the master reads and writes (not Binary)
+SSP_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
 
 
 # ------------------------------------------------------------------ values
@@ -144,7 +151,8 @@ def _q(tag: str) -> str:
 def write_ssp(path: Path, *, name: str, components: Sequence[Mapping[str, Any]],
               connections: Iterable[tuple[str, str, str, str]], experiment: Mapping[str, Any],
               record: Sequence[str] | None = None,
-              faults: Sequence[Mapping[str, Any]] = ()) -> Path:
+              faults: Sequence[Mapping[str, Any]] = (),
+              enumerations: Mapping[str, Sequence[tuple[str, int]]] | None = None) -> Path:
     """Write an SSP 1.0 archive.
 
     Parameters
@@ -155,7 +163,8 @@ def write_ssp(path: Path, *, name: str, components: Sequence[Mapping[str, Any]],
         System name.
     components : sequence of mappings
         ``{"name", "fmu" (file to pack), "connectors": [(name, "input"|"output", type)],
-        "parameters": [(name, type, value)]}`` per component.
+        "parameters": [(name, type, value)]}`` per component; an Enumeration connector is
+        ``(name, kind, "Enumeration", enumeration name)``, an Enumeration value its item name.
     connections : iterable of (src, src_var, dst, dst_var)
     experiment : mapping
         ``start``, ``stop``, ``step``, ``algorithm`` and optional ``order``.
@@ -163,6 +172,8 @@ def write_ssp(path: Path, *, name: str, components: Sequence[Mapping[str, Any]],
     faults : sequence of mappings, optional
         ``Fault.as_dict()`` of each injected fault: one ``ftcfmu:Fault`` element each
         (attributes = the TOML keys).
+    enumerations : mapping, optional
+        ``{enumeration name: [(item name, value), ...]}`` for the Enumeration connectors.
     """
     root = ET.Element(_q("ssd:SystemStructureDescription"), {"version": "1.0", "name": name})
     sysel = ET.SubElement(root, _q("ssd:System"), {"name": name})
@@ -178,9 +189,9 @@ def write_ssp(path: Path, *, name: str, components: Sequence[Mapping[str, Any]],
         el = ET.SubElement(elements, _q("ssd:Component"), {
             "name": comp["name"], "source": resources[key], "type": "application/x-fmu-sharedlibrary"})
         conns = ET.SubElement(el, _q("ssd:Connectors"))
-        for cname, kind, vtype in comp["connectors"]:
+        for cname, kind, vtype, *enum in comp["connectors"]:
             c = ET.SubElement(conns, _q("ssd:Connector"), {"name": cname, "kind": kind})
-            ET.SubElement(c, _q(f"ssc:{vtype}"))
+            ET.SubElement(c, _q(f"ssc:{vtype}"), {"name": enum[0]} if enum else {})
         if comp["parameters"]:
             pbs = ET.SubElement(el, _q("ssd:ParameterBindings"))
             pb = ET.SubElement(pbs, _q("ssd:ParameterBinding"))
@@ -196,6 +207,12 @@ def write_ssp(path: Path, *, name: str, components: Sequence[Mapping[str, Any]],
         for s, sv, d, dv in conns:
             ET.SubElement(cel, _q("ssd:Connection"), {
                 "startElement": s, "startConnector": sv, "endElement": d, "endConnector": dv})
+    if enumerations:  # after System, before DefaultExperiment (the SSD schema's order)
+        enums = ET.SubElement(root, _q("ssd:Enumerations"))
+        for ename, items in enumerations.items():
+            e = ET.SubElement(enums, _q("ssc:Enumeration"), {"name": ename})
+            for iname, ivalue in items:
+                ET.SubElement(e, _q("ssc:Item"), {"name": iname, "value": str(int(ivalue))})
     de = ET.SubElement(root, _q("ssd:DefaultExperiment"), {
         "startTime": format_value(float(experiment["start"])),
         "stopTime": format_value(float(experiment["stop"]))})
@@ -250,8 +267,11 @@ def _ssp_value(vtype: str, text: str | None, where: Path, comp: str, pname: str)
     try:
         if vtype == "Real":
             return float(text)
-        if vtype in ("Integer", "Enumeration"):
+        if vtype == "Integer":
             return int(text)
+        if vtype == "Enumeration":  # the item name (SSP 1.0); the checks map it to its value
+            if text:
+                return text
         if vtype == "Boolean":
             low = text.strip().lower()
             if low in ("true", "1", "false", "0"):
