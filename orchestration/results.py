@@ -38,9 +38,6 @@ except ImportError:  # pragma: no cover - declared dependency; the numpy path is
 __all__ = ["ArrayRecorder", "CsvRecorder", "Recorder", "Tee", "format_block", "format_rows", "read_csv",
            "to_structured"]
 
-_INTEGRAL = ("Integer", "Enumeration", "Boolean")  # written as decimal integers
-
-
 def _text(b: bytes) -> str:
     return b.decode("utf-8", "replace")
 
@@ -61,13 +58,16 @@ def format_rows(block: np.ndarray, types: Sequence[str], strings: Sequence[Seque
     """
     if not len(block):
         return b""
-    integral = [j + 1 for j, t in enumerate(types) if t in _INTEGRAL]
+    integral = [j + 1 for j, t in enumerate(types) if t in ("Integer", "Enumeration")]
+    boolean = [j + 1 for j, t in enumerate(types) if t == "Boolean"]
     text_cols = [j + 1 for j, t in enumerate(types) if t == "String"]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n", quoting=csv.QUOTE_NONNUMERIC)
     for row, texts in zip(block.tolist(), strings):
         for j in integral:
             row[j] = int(row[j])
+        for j in boolean:
+            row[j] = 1 if row[j] else 0  # fmi2True is 1; any other non-zero value is true too
         for j, b in zip(text_cols, texts):
             row[j] = _text(b)
         w.writerow(row)
@@ -163,6 +163,9 @@ class ArrayRecorder(Recorder):
 
         Float64 fields, except an object field of ``str`` per String column."""
         rows = self._rows if self.rows == len(self._rows) else self._rows[:self.rows].copy()
+        if "Boolean" in self.types:  # 0/1 as in the CSV (an FMU may give any non-zero value for true)
+            cols = [j + 1 for j, t in enumerate(self.types) if t == "Boolean"]
+            rows[:, cols] = rows[:, cols] != 0
         if "String" not in self.types:
             return to_structured(rows, self.names)
         dtype = np.dtype([("time", np.float64)] + [(n, object if t == "String" else np.float64)

@@ -175,17 +175,24 @@ class Layout:
 
 
 def build_layout(checked: CheckedSystem, order: Sequence[int]) -> Layout:
-    """Lay out the value vector: every output is read, and every recorded variable that
-    is not a connected input (a connected input is recorded from the value set).
+    """Lay out the value vector: every Real output and every other output that is
+    connected or recorded is read, and every recorded variable that is not a connected
+    input (a connected input is recorded from the value set).
 
     Per component the Real entries come first (an all-Real system's layout is the same
     as before other types were supported), then one block per call type."""
     conns = checked.system.connections
     connected = {(c.dst, c.dst_var) for c in conns}
     wanted = {split_ref(r) for r in checked.record}
-    reads = [tuple(v.name for b in _BLOCKS for v in c.md.modelVariables
-                   if CALL_TYPE.get(v.type) == b and (v.causality == "output" or
-                                                      ((c.name, v.name) in wanted and (c.name, v.name) not in connected)))
+    sources = {(c.src, c.src_var) for c in conns}
+
+    def read(c, v) -> bool:
+        key = (c.name, v.name)
+        if v.causality == "output" and (v.type == "Real" or key in sources):
+            return True  # every Real output (the finite check sees them all), every other one that feeds an input
+        return key in wanted and key not in connected
+
+    reads = [tuple(v.name for b in _BLOCKS for v in c.md.modelVariables if CALL_TYPE.get(v.type) == b and read(c, v))
              for c in checked.components]
     # inputs in connection order within each call type's block (sorted() is stable)
     ins = [sorted([(cn.dst_var, (cn.src, cn.src_var)) for cn in conns if cn.dst == c.name],
@@ -212,6 +219,9 @@ def _vr_array(vrs: Sequence[int]) -> ctypes.Array:
 class TypedIO:
     """One FMU's non-Real blocks: at most one ``fmi2Get``/``fmi2Set`` per call type and step.
 
+    A Boolean is held as the FMU gives it (FMI 2.0: fmi2True = 1); the recorders write
+    any non-zero value as 1.
+
     Parameters
     ----------
     instance : Instance
@@ -232,51 +242,53 @@ class TypedIO:
                  values: np.ndarray, texts: list):
         self.instance, self.component, self.values, self.texts = instance, fns.component, values, texts
         self.outs = [self._block(fns.get[ct], ct, vrs, first) for ct, vrs, first in outs]
-        self.ins = [self._block(fns.set[ct], ct, vrs, first) + (np.asarray(src, dtype=np.intp),)
+        # sources as a list for Strings (list indexing), an index array for numbers (one fancy index)
+        self.ins = [self._block(fns.set[ct], ct, vrs, first) + (list(src) if ct == "String" else
+                                                                 np.asarray(src, dtype=np.intp),)
                     for ct, vrs, first, src in ins]
 
-    @staticmethod
-    def _block(fn, ct: str, vrs: Sequence[int], first: int) -> tuple:
+    def _block(self, fn, ct: str, vrs: Sequence[int], first: int) -> tuple:
         n = len(vrs)
         buf = (C_TYPE[ct] * n)()
         view = None if ct == "String" else np.ctypeslib.as_array(buf)  # int32 view of the C buffer
-        return fn, ct, _vr_array(vrs), n, buf, view, first
+        return fn, ct, _vr_array(vrs), n, buf, view, first, self.values[first:first + n]
 
     def get(self) -> None:
-        """Read every non-Real output block into the value vector (Booleans as 0/1)."""
-        values, texts, c, check = self.values, self.texts, self.component, self.instance.check
-        for fn, ct, vr, n, buf, view, o0 in self.outs:
+        """Read every non-Real output block into the value vector (Strings: copied into ``texts``)."""
+        texts, c = self.texts, self.component
+        for fn, ct, vr, n, buf, view, o0, dst in self.outs:
             st = fn(c, vr, n, buf)
             if st:
-                check(f"fmi2Get{ct}", st)
+                self.instance.check(f"fmi2Get{ct}", st)
             if view is None:
-                texts[o0:o0 + n] = [v if v is not None else b"" for v in buf]
-            elif ct == "Boolean":
-                values[o0:o0 + n] = view != 0  # fmi2True is 1; any other non-zero counts as true too
+                got = buf[:]  # bytes copies: the FMU's pointers are valid only until its next call
+                if None in got:  # a NULL pointer: read as the empty string
+                    got = [b"" if v is None else v for v in got]
+                texts[o0:o0 + n] = got
             else:
-                values[o0:o0 + n] = view
+                dst[:] = view
 
     def gather(self) -> None:
         """Copy every non-Real input block from its sources (no FMI call)."""
         values, texts = self.values, self.texts
-        for fn, ct, vr, n, buf, view, i0, src in self.ins:
+        for fn, ct, vr, n, buf, view, i0, dst, src in self.ins:
             if view is None:
                 texts[i0:i0 + n] = [texts[j] for j in src]
             else:
-                values[i0:i0 + n] = values[src]
+                dst[:] = values[src]
 
     def set(self) -> None:
         """Gather, then set every non-Real input block."""
         self.gather()
-        values, texts, c, check = self.values, self.texts, self.component, self.instance.check
-        for fn, ct, vr, n, buf, view, i0, src in self.ins:
+        texts, c = self.texts, self.component
+        for fn, ct, vr, n, buf, view, i0, dst, src in self.ins:
             if view is None:
                 buf[:] = texts[i0:i0 + n]  # the array keeps the bytes alive during the call
             else:
-                view[:] = values[i0:i0 + n]  # exact: integer-valued floats (a Real source only via checks' rules)
+                view[:] = dst  # exact: integer-valued floats (checks' type rules)
             st = fn(c, vr, n, buf)
             if st:
-                check(f"fmi2Set{ct}", st)
+                self.instance.check(f"fmi2Set{ct}", st)
 
 
 def _blocks(layout: Layout, comp: str, entries: Sequence[str], c) -> list[tuple[str, list[str], int]]:
