@@ -17,7 +17,7 @@ System file schema
         "plant.meas_0 -> ctrl.x[1]",
         "ctrl.u[1] -> plant.act_cmd_0",
     ]
-    record = ["plant.meas_0", "ctrl.u[1]"]  # optional; default: every Real output
+    record = ["plant.meas_0", "ctrl.u[1]"]  # optional; default: every output (any FMI type)
 
     [experiment]
     start = 0.0                       # s, default 0.0
@@ -172,7 +172,7 @@ class System:
         In declaration order (the order of the initial value propagation).
     experiment : Experiment
     record : tuple of str or None
-        ``"component.variable"`` to write; None means every Real output.
+        ``"component.variable"`` to write; None means every output (of every FMI type).
     source : Path or None
         The file it was loaded from (for error messages and relative paths).
     name : str
@@ -307,7 +307,7 @@ class System:
         return dataclasses.replace(self, connections=conns)
 
     def with_record(self, record: Iterable[str] | None) -> "System":
-        """Copy with another record list (None: every Real output)."""
+        """Copy with another record list (None: every output)."""
         return dataclasses.replace(self, record=None if record is None else tuple(record))
 
     def with_faults(self, faults: Iterable[Fault | Mapping[str, Any]]) -> "System":

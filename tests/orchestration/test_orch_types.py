@@ -253,3 +253,30 @@ def test_keep_rows_false_with_strings(types_fmu, tmp_path):
         r = run(chain_system(types_fmu), out_dir=tmp_path, keep_rows=False)
     assert len(r) == 0 and r.dtype["a.label"] == object
     assert len(read_csv(tmp_path / "results.csv")) == N + 1
+
+
+def test_enumerations_with_other_items_do_not_connect(types_fmu, tmp_path):
+    """Two Enumeration types with different items: refused; the SSP keeps both types apart."""
+    other = tmp_path / "other.fmu"
+    with zipfile.ZipFile(types_fmu) as zin, zipfile.ZipFile(other, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info)
+            if info.filename == "modelDescription.xml":
+                data = data.replace(b'<Item name="high" value="5"/>', b'<Item name="high" value="6"/>')
+            zout.writestr(info, data)
+    s = chain_system(types_fmu, connections=["a.phase -> b.e_in"]).with_component("b", fmu=other)
+    with pytest.raises(SystemFileError, match=r"b\.e_in: type mismatch in 'a\.phase -> b\.e_in': Enumeration "
+                                              r"items differ \(low=1, mid=2, high=5 -> low=1, mid=2, high=6\)"):
+        Master(s)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ssp = export_ssp(s.with_connections(["a.count -> b.i_in"]), tmp_path / "two.ssp")
+    with zipfile.ZipFile(ssp) as z:
+        root = ET.fromstring(z.read("SystemStructure.ssd"))
+    enums = {e.get("name"): [(i.get("name"), i.get("value")) for i in e]
+             for e in root.find("ssd:Enumerations", NS)}
+    assert enums == {"Phase": [("low", "1"), ("mid", "2"), ("high", "5")],
+                     "b.Phase": [("low", "1"), ("mid", "2"), ("high", "6")]}
+    b_conn = next(e for e in root.iter(f"{{{NS['ssd']}}}Component") if e.get("name") == "b")
+    assert {c[0].get("name") for c in b_conn.iter(f"{{{NS['ssd']}}}Connector")
+            if c[0].tag.endswith("Enumeration")} == {"b.Phase"}
