@@ -28,7 +28,7 @@ from ftcfmu.orchestration.system import System, SystemFileError
 
 
 ITEMS = (1, 2, 5)  # the items low, mid, high of the fixture's Enumeration type Phase
-P_STR = 'a,"b"\nc\r, d'  # comma, quotes, LF, CR: every RFC 4180 special character
+P_STR = 'a,"b"\nc\r, d é'  # comma, quotes, LF, CR (every RFC 4180 special character), non-ASCII
 P_INT, P_BOOL, P_REAL, P_ENUM = 3, True, 0.25, "mid"
 N, H = 10, 0.1
 CHAIN = ["a.count -> b.i_in", "a.odd -> b.b_in", "a.label -> b.s_in", "a.phase -> b.e_in",
@@ -280,3 +280,29 @@ def test_enumerations_with_other_items_do_not_connect(types_fmu, tmp_path):
     b_conn = next(e for e in root.iter(f"{{{NS['ssd']}}}Component") if e.get("name") == "b")
     assert {c[0].get("name") for c in b_conn.iter(f"{{{NS['ssd']}}}Connector")
             if c[0].tag.endswith("Enumeration")} == {"b.Phase"}
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_through_a_pythonfmu_fmu(types_fmu, fmus, algorithm):
+    """C source -> pythonfmu FMU (``ftcfix_typespy``) -> C sink: Integer, Boolean, String, Real."""
+    conns = ["a.count -> b.k_in", "a.odd -> b.flag_in", "a.label -> b.text_in", "a.count -> b.x_in",
+             "b.k_out -> c.i_in", "b.flag_out -> c.b_in", "b.text_out -> c.s_in", "b.x_out -> c.r_in"]
+    s = chain_system(types_fmu, connections=conns, algorithm=algorithm).with_component(
+        "b", fmu=fmus["ftcfix_typespy"], parameters={"offset": 10, "invert": True, "prefix": "p:"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = run(s)
+    k = np.arange(N + 1)
+    want = expected_a(k)
+    assert r["a.count"].tolist() == list(want["a.count"]) and r["a.label"].tolist() == want["a.label"]
+    lag = 0 if algorithm == "gauss-seidel" else 1  # pythonfmu declares no dependencies: all feedthrough
+    m = len(k) - lag
+    assert r["b.k_out"][lag:].tolist() == (r["a.count"][:m] + 10).tolist()
+    assert r["b.flag_out"][lag:].tolist() == (1 - r["a.odd"][:m]).tolist()
+    assert r["b.text_out"][lag:].tolist() == ["p:" + x for x in r["a.label"][:m]]
+    assert r["c.i_out"][lag:].tolist() == r["b.k_out"][:m].tolist()
+    assert r["c.b_out"][lag:].tolist() == r["b.flag_out"][:m].tolist()
+    assert r["c.s_out"][lag:].tolist() == r["b.text_out"][:m].tolist()
+    assert r["b.x_out"][lag:].tolist() == r["a.count"][:m].tolist()  # Integer -> Real into a pythonfmu input
+    assert r["c.r_out"][lag:].tolist() == r["b.x_out"][:m].tolist()
+    assert r["b.steps"].tolist() == list(k)
