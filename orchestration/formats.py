@@ -21,7 +21,8 @@ goes to ``ssd:DefaultExperiment`` (start/stop), with two annotations: the Open
 Simulation Platform one (``osp:FixedStepAlgorithm baseStepSize``, read by
 libcosim) and ``org.ftcfmu`` (step, algorithm, order, recorded variables, and the
 injected faults as ``ftcfmu:Fault`` elements, see :mod:`ftcfmu.orchestration.faults`;
-libcosim and fmpy ignore it).
+libcosim and fmpy ignore it); a component with its own step (multi-rate) carries an
+``org.ftcfmu`` annotation ``<ftcfmu:Component step="..."/>``.
 Every connector has a type element (libcosim requires it) and the XML prefixes
 are exactly ``ssd:``, ``ssc:``, ``ssv:`` (libcosim matches tag names
 literally).  Reading uses :func:`fmpy.ssp.ssd.read_ssd`, then the parameter
@@ -125,8 +126,10 @@ def write_toml(data: Mapping[str, Any], path: Path) -> Path:
     lines += [f"{k} = {_toml_value(list(v) if k == 'order' else v)}" for k, v in exp.items() if v is not None]
     for name, comp in data["components"].items():
         key = _toml_key(name)
-        lines += ["", f"[components.{key}]", f"fmu = {_toml_value(str(comp['fmu']))}",
-                  f"[components.{key}.parameters]"]
+        lines += ["", f"[components.{key}]", f"fmu = {_toml_value(str(comp['fmu']))}"]
+        if comp.get("step") is not None:  # multi-rate: its own step
+            lines += [f"step = {_toml_value(float(comp['step']))}"]
+        lines += [f"[components.{key}.parameters]"]
         lines += [f"{json.dumps(k)} = {_toml_value(v)}" for k, v in comp.get("parameters", {}).items()]
     for fault in data.get("faults") or ():  # arrays of tables go after every other table
         lines += ["", "[[faults]]"] + [f"{k} = {_toml_value(v)}" for k, v in fault.items()]
@@ -155,7 +158,8 @@ def write_ssp(path: Path, *, name: str, components: Sequence[Mapping[str, Any]],
         System name.
     components : sequence of mappings
         ``{"name", "fmu" (file to pack), "connectors": [(name, "input"|"output", type)],
-        "parameters": [(name, type, value)]}`` per component.
+        "parameters": [(name, type, value)]}`` per component, and an optional ``"step"``
+        (multi-rate: ``ftcfmu:Component step`` in an ``org.ftcfmu`` annotation of the component).
     connections : iterable of (src, src_var, dst, dst_var)
     experiment : mapping
         ``start``, ``stop``, ``step``, ``algorithm`` and optional ``order``.
@@ -190,6 +194,9 @@ def write_ssp(path: Path, *, name: str, components: Sequence[Mapping[str, Any]],
             for pname, vtype, value in comp["parameters"]:
                 p = ET.SubElement(params, _q("ssv:Parameter"), {"name": pname})
                 ET.SubElement(p, _q(f"ssv:{vtype}"), {"value": format_value(value)})
+        if comp.get("step") is not None:  # multi-rate: the component's own step, in our annotation
+            anns = ET.SubElement(ET.SubElement(el, _q("ssd:Annotations")), _q("ssc:Annotation"), {"type": "org.ftcfmu"})
+            ET.SubElement(anns, _q("ftcfmu:Component"), {"step": format_value(float(comp["step"]))})
     conns = list(connections)
     if conns:
         cel = ET.SubElement(sysel, _q("ssd:Connections"))
@@ -335,6 +342,15 @@ def _ssp_mapping(path: Path, ssd, root_dir: Path, allow_external: bool) -> dict:
                     pname = p.name[len(prefix):] if prefix and p.name.startswith(prefix) else p.name
                     params[pname] = _ssp_value(p.type, p.value, path, el.name, pname)
         comps[el.name] = {"fmu": str(fmu), "parameters": params}
+    # per-component step (multi-rate): fmpy does not read element annotations; parse them here
+    try:
+        tree = ET.parse(root_dir / "SystemStructure.ssd").getroot()
+    except (ET.ParseError, OSError) as e:
+        raise SystemFileError(f"cannot read SystemStructure.ssd: {e}", path) from None
+    for el in tree.findall("ssd:System/ssd:Elements/ssd:Component", NS):
+        fc = el.find("ssd:Annotations/ssc:Annotation/ftcfmu:Component", NS)
+        if fc is not None and el.get("name") in comps and (v := _float_attr(fc, "step", path)) is not None:
+            comps[el.get("name")]["step"] = v
     conns = []
     for c in top.connections:
         if getattr(c, "linearTransformation", None) is not None:
@@ -346,10 +362,6 @@ def _ssp_mapping(path: Path, ssd, root_dir: Path, allow_external: bool) -> dict:
     exp: dict[str, Any] = {}
     record = None
     faults: list[dict[str, Any]] = []
-    try:
-        tree = ET.parse(root_dir / "SystemStructure.ssd").getroot()
-    except (ET.ParseError, OSError) as e:
-        raise SystemFileError(f"cannot read SystemStructure.ssd: {e}", path) from None
     de = tree.find("ssd:DefaultExperiment", NS)
     if de is not None:
         for key, attr in (("start", "startTime"), ("stop", "stopTime")):

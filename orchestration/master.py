@@ -33,7 +33,7 @@ import threading
 import time as _time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -43,6 +43,9 @@ from .fmi import FmiCallError, Instance, remove_unpacked, unpack
 from .results import ArrayRecorder, CsvRecorder, Recorder, Tee, to_structured
 from .schedule import LoopStop, build_layout, build_plans, first_non_finite, gauss_seidel_order, run_loop
 from .system import System
+
+if TYPE_CHECKING:
+    from .progress import RunProgress
 
 __all__ = ["CallTimer", "Master", "NonFiniteError", "RunInterrupted", "RunStats", "SimulationError", "run"]
 
@@ -203,6 +206,8 @@ class Master:
         self.checked: CheckedSystem = check_system(system)
         #: Gauss-Seidel resolution order (indices into ``checked.components``)
         self.order: tuple[int, ...] = gauss_seidel_order(self.checked)
+        #: each component's step in experiment steps (multi-rate; 1 = the experiment's step)
+        self.multiples: tuple[int, ...] = system.multiples()
         self.system = system
         self.fmu_logging = fmu_logging
         self.stats: RunStats | None = None
@@ -214,7 +219,8 @@ class Master:
 
     # ------------------------------------------------------------------
     def run(self, out_csv: str | Path | None = None, *, keep_rows: bool = True, flush_every: int = 100,
-            timed: bool = False, hook: Callable | None = None) -> np.ndarray:
+            timed: bool = False, hook: Callable | None = None,
+            progress: "RunProgress | None" = None) -> np.ndarray:
         """Simulate; return the rows kept in memory as a structured array (``time`` + :attr:`columns`).
 
         Parameters
@@ -228,6 +234,9 @@ class Master:
             Time the FMI calls of the loop (:attr:`stats` ``.fmu_time``) with a :class:`CallTimer`.
         hook : callable, optional
             ``hook(call_name, function) -> function`` applied once to each hot-path FMI function.
+        progress : RunProgress, optional
+            Told the run's start, every :data:`~ftcfmu.orchestration.progress.EVERY` steps
+            (from the loop) and its end (:mod:`~ftcfmu.orchestration.progress`).
 
         Raises
         ------
@@ -277,8 +286,14 @@ class Master:
                     if (bad := first_non_finite(values)) is not None:
                         raise LoopStop(t0, bad_entry=bad)
                 start = _time.perf_counter()
-                run_loop(layout, plans, values, exp.algorithm, self.order, t0, h, n, recorder, stop, faults)
+                if progress is not None:
+                    progress.start(t0, h, n)
+                run_loop(layout, plans, values, exp.algorithm, self.order, t0, h, n, recorder, stop, faults,
+                         self.multiples, progress.update if progress is not None else None,
+                         progress.every if progress is not None else 1)
                 wall = _time.perf_counter() - start
+                if progress is not None:
+                    progress.update(n)  # the last row (the loop ticks only every few hundred)
                 t = t0 + n * h
                 for inst in instances:
                     inst.terminate()
@@ -288,6 +303,8 @@ class Master:
                 stopped = e if isinstance(e, LoopStop) else LoopStop(t, error=e)
                 raise self._error(stopped, layout, values, recorder, memory, csv, stop[0]) from None
             finally:
+                if progress is not None:
+                    progress.close()
                 recorder.close()
                 for inst in instances:
                     inst.free()
@@ -332,7 +349,7 @@ class Master:
 
 def run(system: System, algorithm: str | None = None, out_dir: str | Path | None = None,
         *, csv_name: str = "results.csv", keep_rows: bool = True, flush_every: int = 100,
-        fmu_logging: bool = True) -> np.ndarray:
+        fmu_logging: bool = True, progress: "RunProgress | None" = None) -> np.ndarray:
     """Check and simulate a system.
 
     Parameters
@@ -348,6 +365,8 @@ def run(system: System, algorithm: str | None = None, out_dir: str | Path | None
         Keep every row in memory and return them (default).  With False the memory
         stays bounded whatever the run's length (the CLI does this) and an empty
         array with the same fields is returned.
+    progress : RunProgress, optional
+        A progress display (:mod:`~ftcfmu.orchestration.progress`; the CLI's bar).
 
     Returns
     -------
@@ -366,4 +385,4 @@ def run(system: System, algorithm: str | None = None, out_dir: str | Path | None
     """
     master = Master(system, algorithm=algorithm, fmu_logging=fmu_logging)
     out_csv = Path(out_dir) / csv_name if out_dir is not None else None
-    return master.run(out_csv=out_csv, keep_rows=keep_rows, flush_every=flush_every)
+    return master.run(out_csv=out_csv, keep_rows=keep_rows, flush_every=flush_every, progress=progress)

@@ -15,6 +15,21 @@ from ``t_k`` with inputs that all belong to ``t_k``; then all outputs are read.
 from the outputs read after the previous step, then every FMU steps, then all outputs
 are read (a feedthrough output lags one step); row ``k + 1`` is recorded.
 
+*Multi-rate* (``[components.NAME] step = m*h``, :meth:`~ftcfmu.orchestration.system.System.multiples`):
+a component with multiple ``m`` has its own communication points ``t_k``, ``k % m == 0``.
+Only there is it visited (inputs set, i.e. sampled, through the injected faults of that
+``k``; feedthrough outputs re-read) and stepped, from ``t_k`` with step ``m*h``; its
+outputs are read after the macro step that ends at its next point ``t_{k+m}``, so
+between its points every row and every other component see the outputs of its latest
+point ``<= t_k`` (zero-order hold, never a look-ahead) and its recorded inputs show the
+values it sampled.  *Jacobi* with a slow component: at macro step ``k`` the components
+whose point ``t_k`` is (all when ``m = 1``) set their inputs from the value vector --
+every output as of ``t_k``: the fast ones' read after the previous step, the slow ones'
+held from their latest point -- then step; the outputs of those whose step ends at
+``t_{k+1}`` are read, and row ``k + 1`` is recorded.  The run must be a whole number of
+every component's steps (no short last step: a discrete controller designed for ``m*h``
+would be wrong over it); the system check says which component does not fit.
+
 Hot path: per FMU and step one ``fmi2SetReal`` (if it has connected inputs), one
 ``fmi2DoStep`` and one ``fmi2GetReal`` on the raw functions, with value-reference
 arrays built once; ``fmi2GetReal`` writes straight into one value vector
@@ -226,13 +241,56 @@ def first_non_finite(values: np.ndarray) -> int | None:
     return int(bad[0]) if bad.size else None
 
 
+#: Multi-rate: the loop's per-step call lists are tabulated for each phase ``k mod lcm(m_i)``
+#: up to this many phases; beyond (coprime large multiples) a phase is built on first use
+#: and cached by which components step and read at it.
+MAX_PHASES = 4096
+
+
+class _LazyPhases:
+    """``phases[r]`` for ``r = k mod period`` when the period is too long to tabulate."""
+
+    def __init__(self, multiples: Sequence[int], build: Callable[[int], tuple]):
+        self._ms, self._build, self._cache = tuple(multiples), build, {}
+
+    def __getitem__(self, r: int) -> tuple:
+        key = tuple((r % m == 0, (r + 1) % m == 0) for m in self._ms)
+        got = self._cache.get(key)
+        if got is None:
+            got = self._cache[key] = self._build(r)
+        return got
+
+
+def _phases(multiples: Sequence[int], build: Callable[[int], tuple]) -> tuple[int, Sequence[tuple]]:
+    """``(period, phases)``: the call lists of step ``k`` are ``phases[k % period]``.
+
+    ``build(r)`` makes them for a step ``k = r (mod period)``: component ``i`` samples
+    and steps at ``k`` when ``k % m_i == 0`` and its outputs are read after that macro
+    step when ``(k + 1) % m_i == 0`` (its step ends at ``t_{k+1}``); ``r`` has the same
+    residues as ``k`` modulo every ``m_i`` (they divide the period).
+    """
+    period = math.lcm(*multiples) if multiples else 1
+    if period <= MAX_PHASES:
+        return period, [build(r) for r in range(period)]
+    return period, _LazyPhases(multiples, build)
+
+
 def run_loop(layout: Layout, plans: Sequence[Plan], values: np.ndarray, algorithm: str, order: Sequence[int],
              t0: float, h: float, n: int, recorder: Recorder, stop: list[int],
-             faults: FaultInjector | None = None) -> None:
+             faults: FaultInjector | None = None, multiples: Sequence[int] | None = None,
+             progress: Callable[[int], None] | None = None, progress_every: int = 1000) -> None:
     """Run the ``n`` macro steps, handing each row to ``recorder.record(t, values)``.
 
     ``faults`` (new per run: it holds state) is applied to each FMU's input block after
     every gather, with the step counter ``k``.
+
+    ``multiples`` (one per plan, default all 1): plan ``i`` samples its inputs and steps
+    (with step ``m_i h``) only at ``k % m_i == 0``, and its outputs are read only when
+    its step has ended (``(k + 1) % m_i == 0``), so they hold in between (module
+    docstring, multi-rate).  ``n`` must be a multiple of every ``m_i``.
+
+    ``progress(k)`` is called after the rows ``k = progress_every, 2 progress_every, ...``
+    (one integer comparison per step otherwise).
 
     Gauss-Seidel records rows ``0..n`` (row 0 after the resolution at ``t0``), Jacobi
     rows ``1..n`` (the caller records row 0 after initialization).
@@ -248,28 +306,52 @@ def run_loop(layout: Layout, plans: Sequence[Plan], values: np.ndarray, algorith
     warnings.filterwarnings("ignore", "invalid value encountered in dot", RuntimeWarning, __name__)
     # per plan: f(values, k) on its freshly gathered inputs, or None (no fault reaches them)
     fault_of = [faults.for_component(p.instance.name) if faults is not None else None for p in plans]
+    ms = tuple(multiples) if multiples is not None else (1,) * len(plans)
+    assert len(ms) == len(plans) and all(m >= 1 and n % m == 0 for m in ms), (ms, n)
+    tick = _Tick(progress, progress_every, n)
     if algorithm == "jacobi":
-        _jacobi(plans, values, t0, h, n, recorder, stop, fault_of)
+        _jacobi(plans, values, t0, h, n, recorder, stop, fault_of, ms, tick)
     else:
-        _gauss_seidel(plans, values, order, layout.late, t0, h, n, recorder, stop, fault_of)
+        _gauss_seidel(plans, values, order, layout.late, t0, h, n, recorder, stop, fault_of, ms, tick)
 
 
-def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of) -> None:
+class _Tick:
+    """The step at which the loop next calls ``progress`` (past the end when there is none)."""
+
+    def __init__(self, progress: Callable[[int], None] | None, every: int, n: int):
+        self.every = max(1, int(every))
+        self.call = progress if progress is not None else (lambda k: None)
+        self.first = self.every if progress is not None else n + 1
+
+
+def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of, ms, tick) -> None:
     record = recorder.record
     isfinite, dot = math.isfinite, np.dot
     zeros = np.zeros_like(values)
-    # bind the named fields to locals once (attribute look-ups cost more than the calls)
-    visit = [(p.component, p.set_real, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.n_in, p.in_vr, p.in_ptr,
-              p.in_view, p.src_idx, p.feedthrough, p.instance, fault_of[i])
-             for i, p in ((i, plans[i]) for i in order)]
-    late = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance, fault_of[i])
-            for i, p in ((i, plans[i]) for i in late) if p.n_in]
-    step = [(p.component, p.do_step, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance)
-            for p in (plans[i] for i in order)]
+    late_set = set(late)
+
+    def build(r: int) -> tuple:
+        """The call lists of a step k = r (mod period): who samples, who steps, whose outputs are read."""
+        on = [r % ms[i] == 0 for i in range(len(plans))]
+        ends = [(r + 1) % ms[i] == 0 for i in range(len(plans))]
+        # bind the named fields to locals once (attribute look-ups cost more than the calls)
+        visit = [(p.component, p.set_real, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.n_in, p.in_vr, p.in_ptr,
+                  p.in_view, p.src_idx, p.feedthrough, p.instance, fault_of[i])
+                 for i, p in ((i, plans[i]) for i in order) if on[i]]
+        again = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance, fault_of[i])
+                 for i, p in ((i, plans[i]) for i in order) if on[i] and i in late_set and p.n_in]
+        step = [(p.component, p.do_step, ms[i] * h, p.instance) for i, p in ((i, plans[i]) for i in order) if on[i]]
+        read = [(p.component, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance)
+                for i, p in ((i, plans[i]) for i in order) if ends[i]]
+        return visit, again, step, read
+
+    period, phases = _phases(ms, build)
+    progress, every, next_tick = tick.call, tick.every, tick.first
     t = t0
     try:
         for k in range(n + 1):
             t = t0 + k * h
+            visit, again, step, read = phases[k % period]
             for c, set_real, get_real, out_vr, n_out, out_ptr, n_in, in_vr, in_ptr, in_view, src, ft, inst, fa in visit:
                 if n_in:
                     in_view[:] = values[src]
@@ -282,7 +364,7 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
                     st = get_real(c, out_vr, n_out, out_ptr)
                     if st:
                         inst.check("fmi2GetReal", st)
-            for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst, fa in late:
+            for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst, fa in again:
                 in_view[:] = values[src]
                 if fa is not None:  # the late set at the same k: recomputed from the new true value
                     fa(values, k)
@@ -295,13 +377,17 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
                 raise LoopStop(t, bad_entry=first_non_finite(values))
             if stop[0]:
                 raise LoopStop(t)
+            if k == next_tick:
+                progress(k)
+                next_tick += every
             if k == n:
                 break
-            for c, do_step, get_real, out_vr, n_out, out_ptr, inst in step:
-                st = do_step(c, t, h, 1)
+            for c, do_step, hc, inst in step:
+                st = do_step(c, t, hc, 1)
                 if st:
                     inst.check("fmi2DoStep", st)
-            for c, do_step, get_real, out_vr, n_out, out_ptr, inst in step:
+            # a slow component's outputs are read only when its step ends: no look-ahead
+            for c, get_real, out_vr, n_out, out_ptr, inst in read:
                 st = get_real(c, out_vr, n_out, out_ptr)
                 if st:
                     inst.check("fmi2GetReal", st)
@@ -309,17 +395,29 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
         raise LoopStop(t, error=e) from None
 
 
-def _jacobi(plans, values, t0, h, n, recorder, stop, fault_of) -> None:
+def _jacobi(plans, values, t0, h, n, recorder, stop, fault_of, ms, tick) -> None:
     record = recorder.record
     isfinite, dot = math.isfinite, np.dot
     zeros = np.zeros_like(values)
-    sets = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance, fa)
-            for p, fa in zip(plans, fault_of) if p.n_in]
-    step = [(p.component, p.do_step, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance) for p in plans]
+
+    def build(r: int) -> tuple:
+        """The call lists of a step k = r (mod period): who samples and steps, whose outputs are read."""
+        on = [r % ms[i] == 0 for i in range(len(plans))]
+        ends = [(r + 1) % ms[i] == 0 for i in range(len(plans))]
+        sets = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance, fa)
+                for p, fa, o in zip(plans, fault_of, on) if p.n_in and o]
+        step = [(p.component, p.do_step, m * h, p.instance) for p, m, o in zip(plans, ms, on) if o]
+        read = [(p.component, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance)
+                for p, e in zip(plans, ends) if e]
+        return sets, step, read
+
+    period, phases = _phases(ms, build)
+    progress, every, next_tick = tick.call, tick.every, tick.first
     t = t0
     try:
         for k in range(n):
             t = t0 + k * h
+            sets, step, read = phases[k % period]
             for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst, fa in sets:
                 in_view[:] = values[src]
                 if fa is not None:
@@ -327,11 +425,11 @@ def _jacobi(plans, values, t0, h, n, recorder, stop, fault_of) -> None:
                 st = set_real(c, in_vr, n_in, in_ptr)
                 if st:
                     inst.check("fmi2SetReal", st)
-            for c, do_step, get_real, out_vr, n_out, out_ptr, inst in step:
-                st = do_step(c, t, h, 1)
+            for c, do_step, hc, inst in step:
+                st = do_step(c, t, hc, 1)
                 if st:
                     inst.check("fmi2DoStep", st)
-            for c, do_step, get_real, out_vr, n_out, out_ptr, inst in step:
+            for c, get_real, out_vr, n_out, out_ptr, inst in read:
                 st = get_real(c, out_vr, n_out, out_ptr)
                 if st:
                     inst.check("fmi2GetReal", st)
@@ -342,5 +440,8 @@ def _jacobi(plans, values, t0, h, n, recorder, stop, fault_of) -> None:
                 raise LoopStop(t, bad_entry=first_non_finite(values))
             if stop[0]:
                 raise LoopStop(t)
+            if k + 1 == next_tick:
+                progress(k + 1)
+                next_tick += every
     except FmiCallError as e:  # t is still t_k, the start of the failed step
         raise LoopStop(t, error=e) from None

@@ -42,7 +42,8 @@ def export_ssp(system: System, out_path: str | Path) -> Path:
         connectors = [(v.name, v.causality, v.type) for v in cc.md.modelVariables
                       if v.causality in ("input", "output") and v.type in formats.SSP_TYPES]
         params = [(v.name, "Integer" if v.type == "Enumeration" else v.type, value) for v, value in cc.starts]
-        comps.append({"name": comp.name, "fmu": comp.fmu, "connectors": connectors, "parameters": params})
+        comps.append({"name": comp.name, "fmu": comp.fmu, "connectors": connectors, "parameters": params,
+                      "step": comp.step})
     exp = system.experiment
     Path(out_path).parent.mkdir(parents=True, exist_ok=True)
     return formats.write_ssp(

@@ -35,6 +35,8 @@ System file schema
 
     [components.ctrl]
     fmu = "fmus/ctrl.fmu"
+    step = 0.05                       # optional: its own step, an integer multiple m of
+                                      # experiment.step (multi-rate: see ftcfmu.orchestration.schedule)
 
     [[faults]]                        # optional, any number: see ftcfmu.orchestration.faults
     name = "s1"
@@ -89,6 +91,10 @@ __all__ = [
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
+#: A component step is m experiment steps when |step/h - m| <= STEP_RATIO_TOL * m (the same
+#: relative tolerance as the experiment's integer step count).
+STEP_RATIO_TOL = 1e-9
+
 #: Largest number of macro steps an experiment may ask for (10 million: ~10 min of the
 #: paper system at ~50 us/step).  A larger count is almost always a typo in ``step``.
 MAX_STEPS = 10_000_000
@@ -109,11 +115,15 @@ class Component:
     parameters : Mapping[str, ParamValue]
         Parameter and start values by variable name; list values expand to
         indexed names (see module docstring).
+    step : float or None
+        Its own communication step, an integer multiple of the experiment's step
+        (:meth:`System.multiples`); None steps it with the experiment's step.
     """
 
     name: str
     fmu: Path
     parameters: Mapping[str, ParamValue] = field(default_factory=dict)
+    step: float | None = None
 
     def with_parameters(self, values: Mapping[str, ParamValue]) -> "Component":
         """Copy with ``values`` merged over the current parameters."""
@@ -253,7 +263,8 @@ class System:
             data["record"] = list(self.record)
         data["experiment"] = {"start": exp.start, "stop": exp.stop, "step": exp.step,
                               "algorithm": exp.algorithm, "order": exp.order}
-        data["components"] = {c.name: {"fmu": fmu(c), "parameters": dict(c.parameters)}
+        data["components"] = {c.name: {"fmu": fmu(c), "parameters": dict(c.parameters),
+                                       **({"step": c.step} if c.step is not None else {})}
                               for c in self.components}
         if self.faults:
             data["faults"] = [f.as_dict() for f in self.faults]
@@ -295,6 +306,54 @@ class System:
             parameters=dict(parameters) if parameters is not None else c.parameters)
             if c.name == name else c for c in self.components)
         return dataclasses.replace(self, components=comps)
+
+    def with_steps(self, steps: Mapping[str, float | None]) -> "System":
+        """Copy with per-component steps, e.g. ``{"uio": 0.01, "ctrl": 0.01}`` (None: the experiment's).
+
+        Raises
+        ------
+        SystemFileError
+            An unknown component, or a step that is not an integer multiple of the
+            experiment's (:meth:`multiples`).
+        """
+        for name in steps:
+            self.component(name)
+        comps = tuple(dataclasses.replace(c, step=_step_value(steps[c.name], self.source, c.name))
+                      if c.name in steps else c for c in self.components)
+        system = dataclasses.replace(self, components=comps)
+        system.multiples()
+        return system
+
+    def multiples(self) -> tuple[int, ...]:
+        """Each component's step as a multiple ``m`` of the experiment step (declaration order).
+
+        A component with ``step`` steps every ``m`` macro steps with step ``m*h``
+        (multi-rate; semantics in :mod:`~ftcfmu.orchestration.schedule`); without it ``m = 1``.
+
+        Raises
+        ------
+        SystemFileError
+            A step that is not an integer multiple of ``experiment.step`` (relative
+            tolerance :data:`STEP_RATIO_TOL` on the ratio), or a run ``(stop - start) / step``
+            that is not a whole number of that component's steps.
+        """
+        exp = self.experiment
+        out = []
+        for c in self.components:
+            if c.step is None:
+                out.append(1)
+                continue
+            ratio = c.step / exp.step
+            m = round(ratio)
+            if m < 1 or abs(ratio - m) > STEP_RATIO_TOL * m:
+                raise SystemFileError(f"step = {c.step!r} is not an integer multiple of experiment.step = "
+                                      f"{exp.step!r} (ratio {ratio:.12g})", self.source, c.name)
+            if exp.n_steps % m:
+                raise SystemFileError(f"step = {c.step!r} ({m} experiment steps) does not divide the run: "
+                                      f"(stop - start) / experiment.step = {exp.n_steps} steps is not a "
+                                      f"multiple of {m}", self.source, c.name)
+            out.append(m)
+        return tuple(out)
 
     def with_experiment(self, **changes: Any) -> "System":
         """Copy with experiment fields changed, e.g. ``algorithm="jacobi"``."""
@@ -416,8 +475,8 @@ def _from_dict(cls, data: Mapping[str, Any], source: Path | None, base_dir: Path
         if not isinstance(ct, Mapping):
             raise SystemFileError("expected a table", file, name)
         for key in ct:
-            if key not in ("fmu", "parameters"):
-                raise SystemFileError(f"unknown key {key!r} (expected 'fmu', 'parameters')", file, name)
+            if key not in ("fmu", "parameters", "step"):
+                raise SystemFileError(f"unknown key {key!r} (expected 'fmu', 'parameters', 'step')", file, name)
         fmu_text = _get(ct, "fmu", (str, os.PathLike), file, f"components.{name}")
         if not str(fmu_text) or "\0" in str(fmu_text):
             raise SystemFileError(f"fmu = {str(fmu_text)!r} is not a file name", file, name)
@@ -427,13 +486,31 @@ def _from_dict(cls, data: Mapping[str, Any], source: Path | None, base_dir: Path
             if not isinstance(pname, str) or not pname:
                 raise SystemFileError(f"parameter name {pname!r} must be a non-empty string", file, name)
             _value_shape(value, file, name, pname)
-        comps.append(Component(name=name, fmu=fmu if fmu.is_absolute() else base / fmu, parameters=params))
+        comps.append(Component(name=name, fmu=fmu if fmu.is_absolute() else base / fmu, parameters=params,
+                               step=_step_value(ct.get("step"), file, name)))
     conns = tuple(Connection.parse(c, file) for c in _strings(data, "connections", file, "system") or [])
     record = _strings(data, "record", file, "system")
     name = _get(data, "name", str, file, "system", "") or (source.stem if source else "system")
-    return cls(components=tuple(comps), connections=conns, experiment=exp,
-               record=tuple(record) if record is not None else None, source=source, name=name,
-               faults=parse_faults(data.get("faults"), file))
+    system = cls(components=tuple(comps), connections=conns, experiment=exp,
+                 record=tuple(record) if record is not None else None, source=source, name=name,
+                 faults=parse_faults(data.get("faults"), file))
+    system.multiples()  # the per-component steps against the experiment, before any FMU is opened
+    return system
+
+
+def _step_value(value: Any, file: Path | None, comp: str) -> float | None:
+    """A component's ``step``: None, or a finite number > 0 (SystemFileError naming the component)."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise SystemFileError(f"step = {value!r} is not a number", file, comp)
+    try:
+        step = float(value)
+    except OverflowError:
+        raise SystemFileError(f"step = {value!r} is beyond the float range", file, comp) from None
+    if not (math.isfinite(step) and step > 0):
+        raise SystemFileError(f"step = {value!r} must be finite and > 0", file, comp)
+    return step
 
 
 def load(path: str | Path, **options: Any) -> System:
