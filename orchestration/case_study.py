@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,6 +29,9 @@ from ftcfmu.components.lti import ModelError
 from .figures import FIGURES
 from .report import summarize
 from .scenario import CALIBRATION_SEED_OFFSET, N_U, VARIANTS, Scenario, ScenarioError, scenario_system
+
+if TYPE_CHECKING:
+    from .progress import RunProgress
 
 __all__ = ["OUTPUTS", "calibrate_threshold", "design_threshold", "clear_outputs", "ensure_fmus", "run_case_study"]
 
@@ -52,7 +56,7 @@ def ensure_fmus(fmu_dir: Path) -> None:
         build_all(fmu_dir)
 
 
-def calibrate_threshold(sc: Scenario, fmu_dir: Path, out: Path) -> float:
+def calibrate_threshold(sc: Scenario, fmu_dir: Path, out: Path, progress: "RunProgress | None" = None) -> float:
     """Residual threshold from a fault-free, disturbed run with noise (another seed).
 
     ``calibration_factor`` times the largest residual norm of any bank
@@ -62,7 +66,9 @@ def calibrate_threshold(sc: Scenario, fmu_dir: Path, out: Path) -> float:
 
     cal = replace(sc, seed=sc.seed + CALIBRATION_SEED_OFFSET)
     system = scenario_system(cal, "disturbed", fmu_dir, threshold=1e9)
-    res = run(system, out_dir=out, csv_name="calibration.csv")
+    if progress is not None:
+        progress.set_label("calibration")
+    res = run(system, out_dir=out, csv_name="calibration.csv", progress=progress)
     norms = np.column_stack([res[f"uio.r_norm[{j + 1}]"] for j in range(N_U)])
     try:  # the core owns the calibration rule (factor x largest norm after the start-up skip)
         return threshold_from_run(res["time"], norms, factor=sc.calibration_factor)
@@ -81,14 +87,19 @@ def design_threshold(sc: Scenario) -> list[float]:
     from ftcfmu.components.thresholds import design_thresholds
 
     try:
-        diag = Diagnoser(paper.vtol_system(), DiagnoserConfig(h=sc.step, residual_tau=sc.residual_tau))
+        diag = Diagnoser(paper.vtol_system(), DiagnoserConfig(h=sc.sample_time, residual_tau=sc.residual_tau))
         return design_thresholds(diag, sc.noise_std, sc.false_alarms_per_hour).tolist()
     except ModelError as exc:
         raise ScenarioError(f"threshold design: {exc}") from None
 
 
-def run_case_study(sc: Scenario, out: Path, fmu_dir: Path = Path("fmus")) -> dict:
-    """Run every variant, write CSVs, figures and ``summary.json``; return the summary."""
+def run_case_study(sc: Scenario, out: Path, fmu_dir: Path = Path("fmus"),
+                   progress: "RunProgress | None" = None) -> dict:
+    """Run every variant, write CSVs, figures and ``summary.json``; return the summary.
+
+    ``progress`` (:class:`~ftcfmu.orchestration.progress.RunProgress`) shows each run, labelled
+    with its variant.
+    """
     from .figures import make_figures
     from .master import run
 
@@ -100,7 +111,7 @@ def run_case_study(sc: Scenario, out: Path, fmu_dir: Path = Path("fmus")) -> dic
     if mode == "designed":
         thr = design_threshold(sc)
     elif mode == "calibrated":
-        thr = calibrate_threshold(sc, fmu_dir, out)
+        thr = calibrate_threshold(sc, fmu_dir, out, progress)
     else:
         thr = float(DiagnoserConfig.threshold) if sc.threshold is None else sc.threshold
     results = {}
@@ -108,7 +119,9 @@ def run_case_study(sc: Scenario, out: Path, fmu_dir: Path = Path("fmus")) -> dic
         system = scenario_system(sc, v, fmu_dir, threshold=thr)
         if v == "accommodated":
             system.write_toml(out / "system.toml")
-        results[v] = run(system, out_dir=out, csv_name=f"{v}.csv")
+        if progress is not None:
+            progress.set_label(v)
+        results[v] = run(system, out_dir=out, csv_name=f"{v}.csv", progress=progress)
     summary = summarize(results, sc, thr)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     make_figures(results, sc, thr, out)

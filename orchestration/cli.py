@@ -2,7 +2,7 @@
 
 Subcommands, one parser each (``ftcfmu <command> --help`` lists every option)::
 
-    ftcfmu run [--system FILE] [--algorithm ...] [--out DIR] [--step S] [--stop T] [case-study options]
+    ftcfmu run [--system FILE] [--algorithm ...] [--out DIR] [--step S] [--stop T] [--quiet] [case-study options]
     ftcfmu build [--out DIR]
     ftcfmu export-ssp [--system FILE] [--out FILE]
     ftcfmu export-container [--system FILE] [--out FILE] [--algorithm ...]
@@ -66,10 +66,16 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--stop", type=float, help=f"stop time (s) (case study: {d.stop}; system: override)")
     g.add_argument("--step", type=float, help=f"communication step h (s) (case study: {d.step}; "
                                                f"system: override)")
+    g.add_argument("--quiet", action="store_true",
+                   help="no progress display (default: a bar on a terminal, a line per 10 %% otherwise, "
+                        "for runs longer than 2 s)")
     s = r.add_argument_group("a system file")
     _add_system_options(s, "system file (.toml) or .ssp to run instead of the case study")
     c = r.add_argument_group("the case study (without --system)")
     c.add_argument("--fmu-dir", help="where the FMUs are built (default: fmus/)")
+    c.add_argument("--controller-step", type=float,
+                   help="sampling period (s) of the UIO bank and the controller, an integer multiple of "
+                        "--step (multi-rate: the plant at --step; default: --step)")
     c.add_argument("--actuator", type=int, action="append", help=f"faulty actuator, 1-based (repeatable; default {d.actuators[0]})")
     c.add_argument("--magnitude", type=float, action="append", help=f"loss gamma in [0, 1) (per --actuator; default {d.magnitude[0]})")
     c.add_argument("--onset", type=float, action="append",
@@ -123,7 +129,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 #: ``run`` options that only the case study reads (dest names).
-CASE_OPTIONS = ("fmu_dir", "actuator", "magnitude", "onset", "ramp", "no_disturbance", "noise_std", "seed",
+CASE_OPTIONS = ("fmu_dir", "controller_step", "actuator", "magnitude", "onset", "ramp", "no_disturbance", "noise_std", "seed",
                 "estimator", "activation", "delta_th", "delta_settle", "window", "threshold", "threshold_mode",
                 "false_alarms_per_hour", "hold_time", "residual_tau", "tau_gamma", "tolerance", "confidence")
 
@@ -149,7 +155,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     return Scenario(actuators=tuple(args.actuator or d.actuators), magnitude=tuple(args.magnitude or d.magnitude),
                     onset=per_actuator("onset"), ramp=per_actuator("ramp"),
                     disturbance=not args.no_disturbance, threshold=args.threshold,
-                    threshold_mode=args.threshold_mode,
+                    threshold_mode=args.threshold_mode, controller_step=args.controller_step,
                     **{k: opt(k) for k in fields})
 
 
@@ -193,10 +199,12 @@ def _run(args: argparse.Namespace) -> int:
     if given:
         raise CliError(f"{', '.join(given)}: case-study option(s), not used with --system")
     from .master import run
+    from .progress import RunProgress
 
     system = _load(args, step=args.step, stop=args.stop, algorithm=args.algorithm)
     out = _writable_dir(Path(args.out), "--out")
-    res = run(system, out_dir=out, keep_rows=False)  # rows streamed to the CSV, memory bounded
+    res = run(system, out_dir=out, keep_rows=False,  # rows streamed to the CSV, memory bounded
+              progress=RunProgress(quiet=args.quiet, label=system.name))
     print(f"{system.experiment.n_steps + 1} rows, {len(res.dtype.names) - 1} variables -> {out / 'results.csv'}")
     return 0
 
@@ -210,7 +218,9 @@ def _run_case_study(args: argparse.Namespace) -> int:
     sc = scenario_from_args(args)
     sc.validate()
     out = _writable_dir(Path(args.out), "--out")
-    summary = run_case_study(sc, out, Path(args.fmu_dir or "fmus"))
+    from .progress import RunProgress
+
+    summary = run_case_study(sc, out, Path(args.fmu_dir or "fmus"), progress=RunProgress(quiet=args.quiet))
     print(format_table(summary))
     print(f"\nresults in {out}/: {', '.join(v + '.csv' for v in VARIANTS)}, fig3..fig8 PNG, summary.json")
     return 0

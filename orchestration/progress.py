@@ -11,6 +11,7 @@ a log file) one line is written each time the run passes another 10 % (also from
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
 from typing import TextIO
@@ -34,15 +35,21 @@ class RunProgress:
         Draw nothing.
     label : str
         Prefix of the bar / lines (e.g. the case-study variant); :meth:`set_label` changes it.
-    delay : float
-        Wall seconds before a terminal bar appears.
+    delay : float, optional
+        Wall seconds before anything is drawn (default :data:`DELAY`, or the environment's
+        ``FTCFMU_PROGRESS_DELAY``: 0 shows every run).
     """
 
     every = EVERY
 
     def __init__(self, stream: TextIO | None = None, quiet: bool = False, label: str = "run",
-                 delay: float = DELAY):
+                 delay: float | None = None):
         self.stream = stream if stream is not None else sys.stderr
+        if delay is None:
+            try:
+                delay = float(os.environ.get("FTCFMU_PROGRESS_DELAY", DELAY))
+            except ValueError:  # a display setting: an unreadable one falls back to the default
+                delay = DELAY
         self.quiet, self.label, self.delay = quiet, label, delay
         isatty = getattr(self.stream, "isatty", None)
         self.tty = bool(isatty and isatty())

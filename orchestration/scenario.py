@@ -21,7 +21,7 @@ from ftcfmu.components.pim import ACTIVATION_CODES, ActivationConfig
 from ftcfmu.components.plant import ActuatorFault
 from ftcfmu.components.thresholds import DEFAULT_FALSE_ALARMS_PER_HOUR
 
-from .system import Component, Connection, Experiment, System
+from .system import Component, Connection, Experiment, System, SystemFileError
 
 __all__ = ["Scenario", "ScenarioError", "THRESHOLD_MODES", "VARIANTS", "CONNECTIONS", "FMU_NAMES", "MAX_SEED",
            "MAX_WINDOW_SAMPLES", "default_system", "scenario_system"]
@@ -81,6 +81,13 @@ class Scenario:
     tau_gamma: float = DiagnoserConfig.tau_gamma
     calibration_factor: float = CALIBRATION_FACTOR
     algorithm: str = "gauss-seidel"
+    #: sampling period of the UIO bank and the controller (multi-rate; None: ``step``)
+    controller_step: float | None = None
+
+    @property
+    def sample_time(self) -> float:
+        """The bank's and the controller's period: their FMU parameter ``h`` and their step."""
+        return self.step if self.controller_step is None else self.controller_step
 
     def validate(self) -> None:
         """Raise :class:`ScenarioError` with a one-line reason (names as the CLI options)."""
@@ -144,9 +151,18 @@ class Scenario:
                                 "(without noise the residual is ~1e-15: use the fixed threshold)")
         if not (self.false_alarms_per_hour > 0 and math.isfinite(self.false_alarms_per_hour)):
             raise ScenarioError(f"--false-alarms-per-hour = {self.false_alarms_per_hour} must be finite and > 0")
-        if self.window / self.step > MAX_WINDOW_SAMPLES:
-            raise ScenarioError(f"--window {self.window} / --step {self.step} = {self.window / self.step:.3g} "
-                                f"samples: more than the maximum {MAX_WINDOW_SAMPLES}")
+        if self.controller_step is not None:
+            try:  # the system owns the multi-rate rule (an integer multiple dividing the run)
+                default_system().with_experiment(start=self.start, stop=self.stop, step=self.step).with_steps(
+                    {"uio": self.controller_step, "ctrl": self.controller_step})
+            except SystemFileError as exc:
+                raise ScenarioError(f"--controller-step: {exc.reason} (--step {self.step}, "
+                                    f"--stop {self.stop})") from None
+        if self.window / self.sample_time > MAX_WINDOW_SAMPLES:
+            period = "--step" if self.controller_step is None else "--controller-step"
+            raise ScenarioError(f"--window {self.window} / {period} {self.sample_time} = "
+                                f"{self.window / self.sample_time:.3g} samples: more than the maximum "
+                                f"{MAX_WINDOW_SAMPLES}")
 
     def _per_actuator(self, name: str, check: bool = True) -> tuple[float, ...]:
         v = getattr(self, name)
@@ -229,11 +245,14 @@ def scenario_system(sc: Scenario, variant: str, fmu_dir: str | Path = "fmus",
              "dist_enabled": bool(dist), "dist_onset": sc.disturbance_onset,
              **{f"noise_std[{i + 1}]": sc.noise_std for i in range(N_Y)}, "noise_seed": int(sc.seed)}
     thr = np.broadcast_to(np.asarray(threshold, float), (N_U,))  # one for all, or one per bank observer
-    uio = {"h": sc.step, **{f"threshold[{j + 1}]": float(thr[j]) for j in range(N_U)},
+    uio = {"h": sc.sample_time, **{f"threshold[{j + 1}]": float(thr[j]) for j in range(N_U)},
            "hold_time": sc.hold_time, "residual_tau": sc.residual_tau, "tau_gamma": sc.tau_gamma,
            "estimator": ESTIMATOR_CODES[sc.estimator]}
-    ctrl = {"h": sc.step, "activation_test": ACTIVATION_CODES[act], "delta_th": sc.delta_th,
+    ctrl = {"h": sc.sample_time, "activation_test": ACTIVATION_CODES[act], "delta_th": sc.delta_th,
             "delta_settle": sc.delta_settle, "window": sc.window, "tolerance": sc.tolerance,
             "confidence": sc.confidence}
     system = default_system(fmu_dir).with_parameters({"plant": plant, "uio": uio, "ctrl": ctrl})
-    return system.with_experiment(start=sc.start, stop=sc.stop, step=sc.step, algorithm=sc.algorithm)
+    system = system.with_experiment(start=sc.start, stop=sc.stop, step=sc.step, algorithm=sc.algorithm)
+    if sc.controller_step is not None:  # multi-rate: the bank and the controller at their own period
+        system = system.with_steps({"uio": sc.controller_step, "ctrl": sc.controller_step})
+    return system
