@@ -8,8 +8,12 @@ exported .ssp.  ``--cli`` adds the CLI path: ``ftcfmu run --system`` writing eve
 recorded variable to its CSV, per step as the difference between a 35 s and a 7 s
 run (target <= 50 us), and the CSV formatting per row (ours vs ``np.savetxt``).
 ``--memory`` prints the CLI's max RSS at stop 10 and stop 1000 (target: within 15 %).
+``--progress`` prints the cost of the progress display (:mod:`ftcfmu.orchestration.progress`,
+shown from the first update: delay 0) as the wall time per step with a tqdm bar and with the
+10 % lines against none, interleaved runs, best of ``--repeat`` (target < 2 %).
 
     python benchmarks/bench_master.py --system SYSTEM.toml [--algorithm jacobi] [--repeat 5] [--cli] [--memory]
+                                      [--progress]
 """
 from __future__ import annotations
 
@@ -42,6 +46,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-libcosim", action="store_true")
     ap.add_argument("--cli", action="store_true", help="also time `ftcfmu run --system` (stop 7 and 35)")
     ap.add_argument("--memory", action="store_true", help="also the CLI's max RSS at stop 10 and 1000")
+    ap.add_argument("--progress", action="store_true",
+                    help="also the cost of the progress display (tqdm bar, 10 %% lines) per step")
     ap.add_argument("--core", action="store_true",
                     help="also time the paper scenario in-process on the core library (no FMI)")
     args = ap.parse_args(argv)
@@ -82,6 +88,8 @@ def main(argv=None) -> int:
         print(f"CLI max RSS, stop 10    : {rss[10] / 1024:9.1f} MB")
         print(f"CLI max RSS, stop 1000  : {rss[1000] / 1024:9.1f} MB  ({100 * (rss[1000] / rss[10] - 1):+.1f} %, "
               "target within 15 %)")
+    if args.progress:
+        _progress_cost(m, args.repeat)
     if args.core:
         from ftcfmu.components.closed_loop import paper_closed_loop
 
@@ -124,6 +132,32 @@ def _cli_path(system: str, m: Master) -> None:
         best[name] = min(_timed(fmt, rows) for _ in range(5)) / len(rows)
     print(f"CSV formatting per row  : {best['ours'] * 1e6:9.2f} us  ({rows.shape[1]} columns; "
           f"np.savetxt %.17g {best['np.savetxt %.17g'] * 1e6:.2f} us)")
+
+
+class _Terminal(io.StringIO):
+    """A text stream that says it is a terminal (so the display draws its tqdm bar into it)."""
+
+    def isatty(self) -> bool:
+        return True
+
+
+def _progress_cost(m: Master, repeat: int) -> None:
+    from ftcfmu.orchestration.progress import RunProgress
+
+    n = m.system.experiment.n_steps
+    kinds = {"none": lambda: None, "tqdm bar": lambda: RunProgress(_Terminal(), delay=0.0),
+             "10 % lines": lambda: RunProgress(io.StringIO(), delay=0.0)}
+    best = {k: float("inf") for k in kinds}
+    for _ in range(repeat):
+        for k, make in kinds.items():
+            m.run(progress=make())
+            best[k] = min(best[k], m.stats.wall)
+    base = best["none"] / n
+    print(f"progress: none / step   : {base * 1e6:9.2f} us  (updates every "
+          f"{RunProgress.every} steps)")
+    for k in ("tqdm bar", "10 % lines"):
+        per = best[k] / n
+        print(f"progress: {k:<13} : {per * 1e6:9.2f} us  ({100 * (per / base - 1):+.2f} %, target < 2 %)")
 
 
 def _timed(f, arg) -> float:

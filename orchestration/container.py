@@ -61,6 +61,10 @@ def export_container(system: System, out_path: str | Path,
     if system.faults:  # fault injection lives in our master; a container would silently drop it
         raise SystemFileError("export-container cannot carry [[faults]] (they are injected by the "
                               "ftcfmu master): remove them or use export-ssp", system.where)
+    slow = [c.name for c, m in zip(system.components, system.multiples()) if m != 1]
+    if slow:  # the container steps every FMU with one step: it would silently run them single-rate
+        raise SystemFileError(f"export-container cannot carry a component's own step (multi-rate: "
+                              f"{', '.join(slow)}): use export-ssp", system.where)
     out_path = Path(out_path).resolve()
     exp = system.experiment
     sequential = exp.algorithm == "gauss-seidel"

@@ -262,3 +262,68 @@ def test_cli_bad_step_is_one_line_exit_2(tmp_path, fmus):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "ctrl" in lines[0] and "not an integer multiple" in lines[0], r.stderr
     assert not (tmp_path / "o" / "results.csv").exists()
+
+
+def test_export_container_refuses_a_component_step(multirate_system, tmp_path):
+    from ftcfmu.orchestration.container import export_container
+
+    with pytest.raises(SystemFileError, match="own step.*ctrl, int"):
+        export_container(System.load(multirate_system), tmp_path / "c.fmu")
+
+
+def test_case_study_controller_step_runs_the_bank_and_controller_at_their_period(built_fmus):
+    """Bank and controller at 10 ms, plant at 1 ms: the FMUs refuse a step other than their h, so the run
+    itself shows both got h = 10 ms; the bank's exact ZOH design at 10 ms (u held over 10 ms by the
+    controller) keeps the healthy observer's residual at rounding level, the fault at 2 s is detected at
+    the bank's first point after it and gamma_hat_2 reaches 0.7."""
+    from ftcfmu.orchestration.scenario import Scenario, scenario_system
+
+    sc = Scenario(stop=3.0, controller_step=0.01)
+    sc.validate()
+    system = scenario_system(sc, "accommodated", built_fmus["VtolPlant"].parent)
+    assert Master(system).multiples == (1, 10, 10)
+    assert system.component("uio").parameters["h"] == system.component("ctrl").parameters["h"] == 0.01
+    calls: list[float] = []
+
+    def hook(name, fn):
+        if name != "fmi2DoStep":
+            return fn
+
+        def counted(c, t, step, flag):
+            calls.append(step)
+            return fn(c, t, step, flag)
+        return counted
+
+    res = Master(system).run(hook=hook)
+    assert sum(abs(s - 0.01) < 1e-15 for s in calls) == 2 * 300 and sum(abs(s - 0.001) < 1e-15 for s in calls) == 3000
+    t = res["time"]
+    assert np.max(res["uio.r_norm[1]"]) < 1e-9                     # the healthy actuator's observer
+    # detected by the bank's step from its first point after the fault, 2.01 s (y(2.0) is still fault-free);
+    # the alarm is not a feedthrough output: it shows from the end of that step, the next point 2.02 s
+    assert res["uio.detection_time"][-1] == pytest.approx(2.01, abs=1e-9)
+    first = t[np.flatnonzero(res["uio.alarm[2]"] > 0.5)[0]]
+    assert first == pytest.approx(2.02, abs=1e-9)
+    assert res["uio.gamma_hat[2]"][-1] == pytest.approx(0.7, abs=1e-6)
+    held = np.flatnonzero(np.diff(res["ctrl.u[1]"]) != 0) + 1
+    assert np.all(held % 10 == 0)                                  # u changes only at the controller's points
+
+
+@pytest.mark.parametrize("args, why", [
+    (["--controller-step", "0.0015"], "--controller-step: step = 0.0015 is not an integer multiple"),
+    (["--controller-step", "0.03"], "does not divide the run"),
+    (["--controller-step", "-0.01"], "must be finite and > 0"),
+    (["--controller-step", "nan"], "must be finite and > 0"),
+])
+def test_cli_bad_controller_step(tmp_path, args, why):
+    r = subprocess.run([sys.executable, "-m", "ftcfmu.orchestration.cli", "run", "--out", str(tmp_path / "o"),
+                        "--fmu-dir", str(tmp_path / "nofmus"), *args], capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and why in lines[0], r.stderr
+    assert not (tmp_path / "nofmus").exists()                      # refused before any build
+
+
+def test_cli_controller_step_not_with_system(toy_system, tmp_path):
+    r = subprocess.run([sys.executable, "-m", "ftcfmu.orchestration.cli", "run", "--system", str(toy_system),
+                        "--controller-step", "0.02", "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 2 and "--controller-step" in r.stderr and "not used with --system" in r.stderr
