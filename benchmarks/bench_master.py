@@ -9,8 +9,8 @@ recorded variable to its CSV, per step as the difference between a 35 s and a 7 
 run (target <= 50 us), and the CSV formatting per row (ours vs ``np.savetxt``).
 ``--memory`` prints the CLI's max RSS at stop 10 and stop 1000 (target: within 15 %).
 ``--progress`` prints the cost of the progress display (:mod:`ftcfmu.orchestration.progress`,
-shown from the first update: delay 0) as the wall time per step with a tqdm bar and with the
-10 % lines against none, interleaved runs, best of ``--repeat`` (target < 2 %).
+shown from the first update: delay 0) as the thread CPU time per step of a run with a tqdm bar
+and with the 10 % lines against none, rotated order, best of ``--repeat`` (target < 2 %).
 
     python benchmarks/bench_master.py --system SYSTEM.toml [--algorithm jacobi] [--repeat 5] [--cli] [--memory]
                                       [--progress]
@@ -142,22 +142,42 @@ class _Terminal(io.StringIO):
 
 
 def _progress_cost(m: Master, repeat: int) -> None:
+    """Thread CPU time of whole runs (wall time on a loaded machine is noise), the three kinds
+    in rotated order each round (a fixed order biased the first), best of ``repeat``."""
     from ftcfmu.orchestration.progress import RunProgress
 
     n = m.system.experiment.n_steps
     kinds = {"none": lambda: None, "tqdm bar": lambda: RunProgress(_Terminal(), delay=0.0),
              "10 % lines": lambda: RunProgress(io.StringIO(), delay=0.0)}
+    names = list(kinds)
     best = {k: float("inf") for k in kinds}
-    for _ in range(repeat):
-        for k, make in kinds.items():
-            m.run(progress=make())
-            best[k] = min(best[k], m.stats.wall)
+    for r in range(repeat):
+        for k in names[r % 3:] + names[:r % 3]:
+            c = time.thread_time()
+            m.run(progress=kinds[k]())
+            best[k] = min(best[k], time.thread_time() - c)
     base = best["none"] / n
-    print(f"progress: none / step   : {base * 1e6:9.2f} us  (updates every "
+    print(f"progress: none, CPU/step: {base * 1e6:9.2f} us  (whole run; updates every "
           f"{RunProgress.every} steps)")
     for k in ("tqdm bar", "10 % lines"):
         per = best[k] / n
         print(f"progress: {k:<13} : {per * 1e6:9.2f} us  ({100 * (per / base - 1):+.2f} %, target < 2 %)")
+    # the display's own calls for one run (start, an update every `every` steps, close), timed alone:
+    # the load-independent part of the numbers above (the loop adds one integer comparison per step)
+    h = m.system.experiment.step
+    for k in ("tqdm bar", "10 % lines"):
+        own = float("inf")
+        for _ in range(repeat):
+            p = kinds[k]()
+            c = time.thread_time()
+            p.start(0.0, h, n)
+            for j in range(p.every, n + 1, p.every):
+                p.update(j)
+            p.update(n)
+            p.close()
+            own = min(own, time.thread_time() - c)
+        print(f"progress: {k:<13} : its own calls {own * 1e3:.3f} ms per run = "
+              f"{100 * own / best['none']:.3f} % of the run")
 
 
 def _timed(f, arg) -> float:
