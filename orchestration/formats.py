@@ -22,7 +22,8 @@ Simulation Platform one (``osp:FixedStepAlgorithm baseStepSize``, read by
 libcosim) and ``org.ftcfmu`` (step, algorithm, order, recorded variables, and the
 injected faults as ``ftcfmu:Fault`` elements, see :mod:`ftcfmu.orchestration.faults`;
 libcosim and fmpy ignore it); a component with its own step (multi-rate) carries an
-``org.ftcfmu`` annotation ``<ftcfmu:Component step="..."/>``.
+``org.ftcfmu`` annotation ``<ftcfmu:Component step="..."/>`` (read back) and the OSP one
+``<osp:StepSizeHint value="..."/>`` (libcosim's step of that component).
 Every connector has a type element (libcosim requires it) and the XML prefixes
 are exactly ``ssd:``, ``ssc:``, ``ssv:`` (libcosim matches tag names
 literally).  Reading uses :func:`fmpy.ssp.ssd.read_ssd`, then the parameter
@@ -194,9 +195,13 @@ def write_ssp(path: Path, *, name: str, components: Sequence[Mapping[str, Any]],
             for pname, vtype, value in comp["parameters"]:
                 p = ET.SubElement(params, _q("ssv:Parameter"), {"name": pname})
                 ET.SubElement(p, _q(f"ssv:{vtype}"), {"value": format_value(value)})
-        if comp.get("step") is not None:  # multi-rate: the component's own step, in our annotation
-            anns = ET.SubElement(ET.SubElement(el, _q("ssd:Annotations")), _q("ssc:Annotation"), {"type": "org.ftcfmu"})
-            ET.SubElement(anns, _q("ftcfmu:Component"), {"step": format_value(float(comp["step"]))})
+        if comp.get("step") is not None:  # multi-rate: the component's own step (libcosim reads the OSP hint)
+            cstep = format_value(float(comp["step"]))
+            canns = ET.SubElement(el, _q("ssd:Annotations"))
+            hint = ET.SubElement(canns, _q("ssc:Annotation"), {"type": "com.opensimulationplatform"})
+            ET.SubElement(hint, _q("osp:StepSizeHint"), {"value": cstep})
+            ET.SubElement(ET.SubElement(canns, _q("ssc:Annotation"), {"type": "org.ftcfmu"}),
+                          _q("ftcfmu:Component"), {"step": cstep})
     conns = list(connections)
     if conns:
         cel = ET.SubElement(sysel, _q("ssd:Connections"))

@@ -327,3 +327,17 @@ def test_cli_controller_step_not_with_system(toy_system, tmp_path):
     r = subprocess.run([sys.executable, "-m", "ftcfmu.orchestration.cli", "run", "--system", str(toy_system),
                         "--controller-step", "0.02", "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert r.returncode == 2 and "--controller-step" in r.stderr and "not used with --system" in r.stderr
+
+
+def test_jacobi_equals_libcosim_on_the_exported_ssp(multirate_system, tmp_path):
+    """libcosim (a second tool) runs the exported .ssp with each component's osp:StepSizeHint
+    (its fixed-step algorithm's decimation factor): our multi-rate Jacobi gives its outputs to 1e-9."""
+    from tests.libcosim_runner import run_ssp_libcosim
+
+    s = System.load(multirate_system)
+    ours = Master(s, algorithm="jacobi").run()
+    names = ["plant.meas_0", "plant.meas_1", "ctrl.u[1]", "int.y"]
+    theirs = run_ssp_libcosim(export_ssp(s, tmp_path / "mr.ssp"), STOP, H, names)
+    np.testing.assert_allclose(theirs["time"], ours["time"][1:], rtol=0, atol=1e-12)
+    for v in names:
+        np.testing.assert_allclose(theirs[v], ours[v][1:], rtol=0, atol=1e-9, err_msg=v)
