@@ -62,7 +62,8 @@ def export_ssp(system: System, out_path: str | Path) -> Path:
                       for v in cc.md.modelVariables
                       if v.causality in ("input", "output") and v.type in formats.SSP_TYPES]
         params = [param(comp.name, v, value) for v, value in cc.starts]
-        comps.append({"name": comp.name, "fmu": comp.fmu, "connectors": connectors, "parameters": params})
+        comps.append({"name": comp.name, "fmu": comp.fmu, "connectors": connectors, "parameters": params,
+                      "step": comp.step})
     exp = system.experiment
     Path(out_path).parent.mkdir(parents=True, exist_ok=True)
     return formats.write_ssp(
