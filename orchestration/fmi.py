@@ -20,7 +20,7 @@ import itertools
 import logging
 import shutil
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -117,8 +117,8 @@ class Functions:
     set_real: Callable[..., int]
     get_real: Callable[..., int]
     do_step: Callable[..., int]
-    get: Mapping[str, Callable[..., int]]
-    set: Mapping[str, Callable[..., int]]
+    get: Mapping[str, Callable[..., int]] = field(default_factory=dict)
+    set: Mapping[str, Callable[..., int]] = field(default_factory=dict)
 
 
 #: ``hook(call_name, function) -> function`` wraps each hot-path function (e.g. timing).

@@ -27,8 +27,8 @@ zeros, nan iff some entry is nan or inf; the entry is located only then).
 
 Other FMI types (:class:`TypedIO`): every variable has one entry of the value vector.
 Integer, Enumeration and Boolean values are held there as floats (exact: 32-bit
-integers, Booleans 0/1); a String entry holds 0.0 there and its text (bytes) in the
-parallel list ``texts``.  Per FMU each type's outputs and inputs are contiguous blocks
+integers; a Boolean is the FMU's C int, 0 or 1); a String entry holds 0.0 there and its
+text (bytes) in the parallel list ``texts``.  Per FMU each type's outputs and inputs are contiguous blocks
 after its Real ones, and each block is one ``fmi2Get/Set{Integer,Boolean,String}`` per
 step (Integer and Enumeration share ``fmi2GetInteger``), through a C buffer converted
 by one numpy copy.  An all-Real FMU has no such block: its plan keeps ``None`` there.
