@@ -157,8 +157,10 @@ def _progress_cost(m: Master, repeat: int) -> None:
             m.run(progress=kinds[k]())
             best[k] = min(best[k], time.thread_time() - c)
     base = best["none"] / n
+    probe = RunProgress(io.StringIO())
+    probe.start(0.0, m.system.experiment.step, n)
     print(f"progress: none, CPU/step: {base * 1e6:9.2f} us  (whole run; updates every "
-          f"{RunProgress.every} steps)")
+          f"{probe.every} steps)")
     for k in ("tqdm bar", "10 % lines"):
         per = best[k] / n
         print(f"progress: {k:<13} : {per * 1e6:9.2f} us  ({100 * (per / base - 1):+.2f} %, target < 2 %)")

@@ -235,8 +235,8 @@ class Master:
         hook : callable, optional
             ``hook(call_name, function) -> function`` applied once to each hot-path FMI function.
         progress : RunProgress, optional
-            Told the run's start, every :data:`~ftcfmu.orchestration.progress.EVERY` steps
-            (from the loop) and its end (:mod:`~ftcfmu.orchestration.progress`).
+            Told the run's start, every ``progress.every`` steps (from the loop; set by its
+            ``start``) and its end (:mod:`~ftcfmu.orchestration.progress`).
 
         Raises
         ------

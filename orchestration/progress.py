@@ -1,7 +1,7 @@
 """Progress of one co-simulation run: a tqdm bar on a terminal, a line per 10 % otherwise.
 
 :class:`RunProgress` is handed to :meth:`Master.run <ftcfmu.orchestration.master.Master.run>`;
-the loop calls :meth:`RunProgress.update` every :data:`EVERY` macro steps (one integer
+the loop calls :meth:`RunProgress.update` every :data:`EVERY` macro steps (or n/20) (one integer
 comparison per step otherwise), so the display costs nothing measurable per step
 (``python benchmarks/bench_master.py --progress`` measures it).  On a terminal the bar
 (simulated time, speed in simulated s per wall s, ETA) appears only once the run has
@@ -18,7 +18,8 @@ from typing import TextIO
 
 __all__ = ["DELAY", "EVERY", "RunProgress"]
 
-#: Macro steps between two updates from the loop (~25-150 ms of the paper loop).
+#: Most macro steps between two updates from the loop (~25-150 ms of the paper loop); a run
+#: of fewer than 20 * EVERY steps is updated every n // 20.
 EVERY = 500
 #: Wall seconds before a terminal bar is drawn (a shorter run shows nothing).
 DELAY = 2.0
@@ -63,12 +64,14 @@ class RunProgress:
     def start(self, t0: float, h: float, n: int) -> None:
         """A run of ``n`` macro steps of ``h`` from ``t0`` begins (wall clock starts)."""
         self._t0, self._h, self._n = t0, h, n
+        # at most EVERY steps apart, and at least twice per tenth (a short run still gets each 10 %)
+        self.every = max(1, min(EVERY, n // 20))
         self._wall0 = time.perf_counter()
         self._decile = 0
         self._bar = None
 
     def update(self, k: int) -> None:
-        """Row ``k`` is done (called by the loop every :attr:`every` steps, and at the end)."""
+        """Row ``k`` is done (called by the loop every :attr:`every` steps, set by :meth:`start`, and at the end)."""
         if self.quiet or self._n <= 0:
             return
         wall = time.perf_counter() - self._wall0

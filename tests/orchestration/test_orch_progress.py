@@ -106,3 +106,20 @@ def test_a_short_run_shows_nothing_by_default(long_toy, tmp_path):
     r = subprocess.run(_cmd(long_toy, tmp_path / "o", "--stop", "2"), capture_output=True, text=True,
                        env={k: v for k, v in os.environ.items() if k != "FTCFMU_PROGRESS_DELAY"})
     assert r.returncode == 0 and r.stderr == "", r.stderr
+
+
+def test_case_study_progress_per_variant(built_fmus, tmp_path):
+    """The case study (here multi-rate, 2.5 s) shows each run's progress labelled with its variant."""
+    fmu_dir = next(iter(built_fmus.values())).parent
+    cmd = [sys.executable, "-m", "ftcfmu.orchestration.cli", "run", "--out", str(tmp_path / "o"),
+           "--fmu-dir", str(fmu_dir), "--stop", "2.5", "--controller-step", "0.01"]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=_env())
+    assert r.returncode == 0, r.stderr
+    got: dict[str, list[int]] = {}
+    for ln in r.stderr.splitlines():
+        m = re.match(r"(\w+):\s+(\d+) %  t = ", ln)
+        assert m, ln
+        got.setdefault(m.group(1), []).append(int(m.group(2)))
+    assert got == {v: list(range(10, 101, 10)) for v in
+                   ("nominal", "disturbed", "faulty", "accommodated", "accommodated_oracle")}
+    assert "detection_delay_s" in r.stdout                          # the summary table still on stdout
