@@ -7,7 +7,13 @@ tests/fmus and tests/case).  For each noise std and seed:
   reference ``x_disturbed`` of the tracking error;
 * a faulty run (70 % loss on actuator 2 at 2 s, online activation): isolation,
   detection delay, |gamma_hat2 - 0.7| / 0.7 at 0.5 s after the fault, the
-  online activation time after the fault, final max |x - x_disturbed|.
+  online activation time after the fault, final max |x - x_disturbed|;
+* the calibration of the estimator's own standard error: the share of seeds
+  with |gamma_hat2 - 0.7| <= z gamma_std at 0.5 s after the fault (z of 95 %
+  and 99 %), and the share whose gamma_hat2 at the activation is within the
+  confident test's tolerance (the test claims ``confidence``).
+
+``--estimator`` (default: the noisy default, ``residual``) picks the gamma estimator.
 
 Thresholds: ``designed`` (default: from the noise covariance for
 ``--false-alarms-per-hour``, components.thresholds), ``calibrated`` (the
@@ -32,7 +38,7 @@ from ftcfmu.components import paper
 from ftcfmu.components.closed_loop import paper_closed_loop
 from ftcfmu.components.diagnosis import CALIBRATION_FACTOR, Diagnoser, DiagnoserConfig, calibrate_threshold
 from ftcfmu.components.lti import vtol_system
-from ftcfmu.components.pim import ActivationConfig
+from ftcfmu.components.pim import ActivationConfig, confidence_quantile
 from ftcfmu.components.plant import ActuatorFault
 from ftcfmu.components.thresholds import DEFAULT_FALSE_ALARMS_PER_HOUR, design_thresholds
 from ftcfmu.orchestration.scenario import NOISY_DEFAULTS
@@ -44,7 +50,7 @@ NOISY = NOISY_DEFAULTS
 
 def config(a, noise, thr):
     return DiagnoserConfig(h=H, threshold=tuple(np.broadcast_to(thr, (2,))), residual_tau=a.residual_tau,
-                           hold_time=a.hold_time, tau_gamma=a.tau_gamma)
+                           hold_time=a.hold_time, tau_gamma=a.tau_gamma, method=a.estimator, noise_std=noise)
 
 
 def thresholds(a, noise):
@@ -59,15 +65,17 @@ def thresholds(a, noise):
 
 
 def activation(a):
-    return ActivationConfig(test=a.activation, delta_settle=a.delta_settle, window=a.window)
+    return ActivationConfig(test=a.activation, delta_settle=a.delta_settle, window=a.window,
+                            tolerance=a.tolerance, confidence=a.confidence)
 
 
 def study(a, noise):
     thr = thresholds(a, noise)
     cfg = config(a, noise, thr)
     print(f"\n== noise std {noise:g}: thresholds ({a.threshold_mode}) {np.round(thr, 6).tolist()}, "
-          f"residual_tau {a.residual_tau:g} s, tau_gamma {a.tau_gamma:g} s, activation {a.activation}")
-    fa, iso, delay, err05, act, track = 0, [], [], [], [], []
+          f"residual_tau {a.residual_tau:g} s, tau_gamma {a.tau_gamma:g} s, estimator {a.estimator}, "
+          f"activation {a.activation}")
+    fa, iso, delay, err05, act, track, std05, at_act = 0, [], [], [], [], [], [], []
     k05 = int(round((T_F + 0.5) / H))
     for seed in range(a.seeds):
         ref = paper_closed_loop(STOP, fault=False, noise_std=noise, seed=seed, activation="never", diagnoser=cfg)[0]
@@ -76,10 +84,14 @@ def study(a, noise):
         iso.append(int(r.isolated[-2]))
         delay.append(r.detection_time - T_F)
         err05.append(abs(r.gamma_hat[k05, 1] - G) / G)
+        std05.append(r.gamma_std[k05, 1] / G)
         act.append(r.activation_time - T_F)
+        if np.isfinite(r.activation_time):  # the gamma_hat the controller switched on (previous step's output)
+            ka = int(round(r.activation_time / H)) - 1
+            at_act.append(abs(r.gamma_hat[ka, 1] - G) <= a.tolerance * r.gamma_hat[ka, 1])
         track.append(float(np.max(np.abs(r.x[-1] - ref.x[-1]))))
     n = a.seeds
-    iso, delay, err05, act, track = map(np.array, (iso, delay, err05, act, track))
+    iso, delay, err05, act, track, std05 = map(np.array, (iso, delay, err05, act, track, std05))
     act_ok = np.isfinite(act) & (act <= 0.5)
     print(f"fault-free runs with a false alarm: {fa}/{n}   (target 0/{n} at 1e-3)")
     print(f"isolated as actuator 2: {np.sum(iso == 2)}/{n}   (others: {sorted(set(iso[iso != 2].tolist()))})")
@@ -91,6 +103,14 @@ def study(a, noise):
           f"<= 0.5 s: {np.sum(act_ok)}/{n}   (target >= 99); never: {np.sum(~np.isfinite(act))}")
     print(f"final max |x - x_disturbed|: median {np.median(track):.2e}, max {np.max(track):.2e}; "
           f"< 1e-2: {np.sum(track < 1e-2)}/{n}   (target >= 99)")
+    known = std05 < 1.0
+    cover = {c: int(np.sum(err05[known] <= confidence_quantile(c) * std05[known])) for c in (0.95, 0.99)}
+    print(f"gamma_std at 0.5 s: median {np.median(std05[known]) * 100 if known.any() else np.nan:.3g} % of 0.7 "
+          f"(rms error {np.sqrt(np.mean(err05 ** 2)) * 100:.3g} %), known in {int(known.sum())}/{n}; "
+          f"|error| <= z std: {cover[0.95]}/{int(known.sum())} at 95 %, {cover[0.99]}/{int(known.sum())} at 99 %")
+    if at_act:
+        print(f"gamma_hat2 within {a.tolerance:g} (relative) at the activation: {int(np.sum(at_act))}/{len(at_act)} "
+              f"(the test claims {a.confidence:g})")
 
 
 def ramps(a):
@@ -119,6 +139,9 @@ def main():
     ap.add_argument("--hold-time", type=float, default=0.0)
     ap.add_argument("--tau-gamma", type=float, default=NOISY["tau_gamma"])
     ap.add_argument("--activation", default=NOISY["activation"])
+    ap.add_argument("--estimator", default=NOISY["estimator"])
+    ap.add_argument("--tolerance", type=float, default=ActivationConfig.tolerance)
+    ap.add_argument("--confidence", type=float, default=ActivationConfig.confidence)
     ap.add_argument("--delta-settle", type=float, default=NOISY["delta_settle"])
     ap.add_argument("--window", type=float, default=ActivationConfig.window)
     ap.add_argument("--ramps", action="store_true", help="print the slow-fault table instead")

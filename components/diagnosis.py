@@ -17,8 +17,10 @@ input ``u_k`` applied over ``[t_k, t_k + h)``:
     filtered by the same ``1 / (tau s + 1)``.
   - ``'ydot'``: the continuous eq. (22) with a measured derivative ``ydot``.
 
-* the loss-of-effectiveness estimate (eq. 24 corrected): ``gamma_i = -f_i /
-  u_i`` as an instrumental-variable least-squares ratio over an
+* the loss-of-effectiveness estimate (eq. 24 corrected), by one of two
+  schemes: ``method='residual'`` regresses the bank residual on the known
+  input's response (:meth:`Diagnoser._residual_gamma`, below); the other
+  methods compute ``gamma_i = -f_i / u_i`` as an instrumental-variable least-squares ratio over an
   exponentially weighted window that restarts at actuator i's own alarm, ``-S(f z) / S(u
   z)``, with the instrument ``z = u_{k-2}`` for the 'discrete' estimator
   (``z = u`` otherwise).  Plain least squares ``-S(f u) / S(u u)`` is biased
@@ -27,6 +29,31 @@ input ``u_k`` applied over ``[t_k, t_k + h)``:
   std 1e-3); the lagged instrument does not.  Held when the window mean of
   ``u z`` is below ``u_min**2`` (a small or sign-changing input), clipped to
   ``[0, gamma_max]`` and reported for isolated actuators only.
+
+The ``'residual'`` gamma estimator (generalised least squares on the bank
+residual, ~100x less noisy than ``fhat``).  Observer ``UIO_i`` has error
+``e = w_i - xbar1`` and residual coordinates ``rho = U3 y - C~1 w_i`` (``r_i =
+Q rho``, Q orthonormal).  A loss ``gamma_i`` on actuator i adds ``gamma_i H
+u_i`` to the error update (the observer assumes ``H u_i``, the plant gets
+``(1 - gamma_i) H u_i``), so with ``psi+ = F psi + H u_i`` started at the onset
+and ``Hc = -C~1``::
+
+    rho_k = gamma_i Hc psi_k + n_k,   n_k = Hc e_k + U3 v_k,  e+ = F e + G v
+
+``n`` is stationary coloured noise (the Lyapunov model of :mod:`~.thresholds`).
+Its steady-state Kalman predictor (innovations form, correlated process and
+measurement noise, ``R = diag(noise_std^2)``) is a fixed linear whitening
+filter ``W``: ``W n`` is white with unit covariance.  ``W`` applied to ``rho``
+and to ``Hc psi`` (``psi`` restarted at actuator i's alarm) gives
+``rho~ = gamma_i phi~ + X beta + eps``, where the 2 r nuisance columns ``X`` are
+the whitened free responses of ``psi`` and of the whitener's state from the
+alarm time (they absorb the fault's effect between onset and alarm, which
+the alarm time does not tell).  Exponentially weighted least squares
+(``tau_gamma``) on ``[phi~, X]`` gives ``gamma_i`` and its sandwich standard
+error ``sqrt(g' J2 g)`` (``J``, ``J2``: the information with weights
+``lambda^age``, ``lambda^(2 age)``, ``g = J^-1 e_1``): exact for white
+whitened noise.  All filters are linear and run inside the stacked step map;
+only the least squares is per sample.
 
 All state lives in one flat vector (:meth:`Diagnoser.initial_state`), so that
 stepping is a pure function ``(state, y, u) -> state`` (the outputs are part of the state,
@@ -45,7 +72,7 @@ from .uio import UIODesign, design_bank, design_full_uio
 __all__ = ["DiagnoserConfig", "Diagnoser", "DiagnosisOutputs", "ESTIMATORS", "ESTIMATOR_CODES",
            "CALIBRATION_FACTOR", "calibrate_threshold", "GAMMA_STD_UNKNOWN", "MIN_BATCHES"]
 
-ESTIMATORS = ("discrete", "filtered", "ydot")
+ESTIMATORS = ("discrete", "filtered", "ydot", "residual")
 #: Integer code of each estimator (its index): the FMU parameter ``estimator``.
 ESTIMATOR_CODES = {name: code for code, name in enumerate(ESTIMATORS)}
 #: Estimators that need no measured derivative (the ones an FMU can run on its inputs).
@@ -54,6 +81,9 @@ SAMPLED_ESTIMATORS = tuple(m for m in ESTIMATORS if m != "ydot")
 GAMMA_STD_UNKNOWN = 1.0  #: gamma_std before it can be estimated (a loss is in [0, 1))
 MIN_BATCHES = 10  #: complete batches before gamma_std is estimated
 VAR_FLOOR = 0.25  #: gamma variance >= this fraction of its lag-0 batch-means value
+#: 'residual' estimator: weak prior (relative to the unit whitened noise) on the nuisance
+#: columns, so that their information may decay under the window's forgetting
+NUISANCE_PRIOR = 1e-200
 CALIBRATION_FACTOR = 2.0  #: threshold = factor x largest fault-free residual norm
 CALIBRATION_SKIP = 0.1  #: observer start-up excluded from the calibration (s)
 
@@ -106,6 +136,9 @@ class DiagnoserConfig:
     gamma_max : clip of gamma-hat (< 1).
     gamma_batch : batch length (s) of the batch-means standard error of gamma-hat
         (``gamma_std``); longer than the correlation time of the fault-estimate noise.
+    noise_std : measurement-noise std per output (or one for all) that the
+        'residual' estimator's whitening filter is designed for (its
+        ``gamma_std`` scales with it; 0 = noise-free: unit noise shape, std 0).
     """
 
     h: float = 1e-3
@@ -121,6 +154,7 @@ class DiagnoserConfig:
     gamma_max: float = 0.99
     disturbance_order: int = 1
     gamma_batch: float = 0.02
+    noise_std: tuple[float, ...] | float = 0.0
 
     def __post_init__(self) -> None:
         checks = [
@@ -134,7 +168,11 @@ class DiagnoserConfig:
             (0 <= self.gamma_max < 1, f"gamma_max = {self.gamma_max} must be in [0, 1)"),
             (np.all(np.asarray(self.threshold, float) >= 0), f"threshold = {self.threshold} must be >= 0"),
             (self.disturbance_order in (0, 1), f"disturbance_order = {self.disturbance_order} must be 0 or 1"),
+            (self.tau_gamma > 0 or self.method != "residual",
+             f"tau_gamma = {self.tau_gamma} must be > 0 for the residual estimator"),
             (self.gamma_batch >= self.h, f"gamma_batch = {self.gamma_batch} must be >= h = {self.h}"),
+            (bool(np.all(np.isfinite(np.asarray(self.noise_std, float)) & (np.asarray(self.noise_std, float) >= 0))),
+             f"noise_std = {self.noise_std} must be finite and >= 0"),
         ]
         for ok, msg in checks:
             if not ok:
@@ -201,8 +239,42 @@ class Diagnoser:
             self._G1 = (-U2 @ CN @ fc.F - Ab[r + s.l:, :r] + Ab[r + s.l:, r:] @ fc.U1 @ CN) / sc
             self._G2 = (-U2 @ CN @ fc.G - Ab[r + s.l:, r:] @ fc.U1) / sc
             self._alpha_f = np.exp(-c.h / c.tau) if c.method == "filtered" else 0.0
+        if c.method == "residual":
+            self._design_whiteners()
         self._make_layout()
         self._make_maps()
+
+    def _design_whiteners(self) -> None:
+        """Steady-state Kalman predictor of each bank residual's noise (the 'residual' estimator).
+
+        Noise model (class docstring): ``e+ = F e + G v``, ``rho = Hc e + U3 v``,
+        ``v ~ N(0, R)``, R scaled to unit largest std (the std is scaled back in
+        :meth:`_residual_gamma`).  Filter Riccati equation with correlated noise
+        (``S = G R U3'``) by duality with scipy's control DARE; gain ``K = (F P
+        Hc' + S) Sigma^-1``, ``Sigma = Hc P Hc' + U3 R U3'``, whitening ``Lw =
+        chol(Sigma)^-1``: ``Lw (rho_k - Hc xi_k)`` is white with unit covariance.
+        """
+        from scipy.linalg import cholesky, solve_discrete_are
+
+        s, c = self.system, self.config
+        std = np.broadcast_to(np.asarray(c.noise_std, float), (s.m,))
+        self._noise_scale = float(std.max())
+        shape = std / self._noise_scale if self._noise_scale > 0 else np.ones(s.m)
+        R = np.diag(shape ** 2) + 1e-12 * np.eye(s.m)  # floor: an output without noise stays regular
+        orders = {b.order for b in self.bank}
+        if len(orders) != 1 or min(orders) == 0:
+            raise ModelError(f"the residual estimator needs bank observers of one order > 0, got {sorted(orders)}")
+        self._wr, self._wk = self.bank[0].order, self.bank[0].U3.shape[0]
+        self._wd = 1 + 2 * self._wr  # gamma + the nuisance columns
+        self._whiteners = []
+        for b in self.bank:
+            Hc = -b.C1t
+            Sc, Rm = b.G @ R @ b.U3.T, b.U3 @ R @ b.U3.T
+            P = solve_discrete_are(b.F.T, Hc.T, b.G @ R @ b.G.T, Rm, s=Sc)
+            Sigma = Hc @ P @ Hc.T + Rm
+            K = (b.F @ P @ Hc.T + Sc) @ np.linalg.inv(Sigma)
+            Lw = np.linalg.inv(cholesky(0.5 * (Sigma + Sigma.T), lower=True))
+            self._whiteners.append((Hc, K, Lw, b.F - K @ Hc))
 
     # ----------------------------------------------------------- state vector
     def _make_layout(self) -> None:
@@ -210,7 +282,12 @@ class Diagnoser:
         parts = [  # the linear part, written by the step map in one go:
                  ("w_bank", sum(b.order for b in self.bank)), ("w_full", self.full.order),  # observers
                  ("w_prev", self.full.order), ("x2_prev", self.full.q), ("u_prev", p), ("u_prev2", p),  # memory
-                 ("residuals", p * s.m), ("xhat", s.n), ("fhat", p),  # evaluations at t_k
+                 ("residuals", p * s.m), ("xhat", s.n), ("fhat", p)]  # evaluations at t_k
+        if self.config.method == "residual":  # its linear filters, per bank observer (class docstring)
+            r, k, d = self._wr, self._wk, self._wd
+            parts += [("wh_r", p * r), ("psi", p * r), ("wh_phi", p * r), ("nu", p * 2 * r * 2 * r),  # states
+                      ("rho_w", p * k), ("phi_w", p * k), ("chi_w", p * k * 2 * r)]  # whitened, at t_k
+        parts += [
                  # the rest: counters, residual evaluation and latched alarms, gamma least squares
                  ("have_prev", None), ("k", None),
                  ("r_f", p * s.m), ("norm_f", p), ("above", p), ("alarm", p), ("t_det", None), ("isolated", None),
@@ -221,6 +298,8 @@ class Diagnoser:
                  ("B_fz", p), ("B_uz", p), ("B_k", p), ("V_aa", p), ("V_ac", p), ("V_cc", p), ("B_n", p),
                  ("P_fz", p), ("P_uz", p), ("W_aa", p), ("W_ac", p), ("W_cc", p),  # previous batch, lag-1 sums
                  ("gamma", p), ("gamma_hat", p), ("gamma_std", p)]
+        if self.config.method == "residual":  # weighted least squares: information, its square-weight twin
+            parts += [("J", p * d * d), ("J2", p * d * d), ("bv", p * d), ("n_obs", p)]
         if self.config.method in ("filtered", "ydot"):
             parts += [("w_c", self.full_c.order), ("y_f", s.m), ("w_f", self.full_c.order), ("u_f", p)]
         self.layout = Layout(parts)
@@ -238,7 +317,7 @@ class Diagnoser:
         """
         s, full, L = self.system, self.full, self.layout
         m, p, l, r = s.m, s.p, s.l, full.order
-        self._linear = L.span("w_bank", "fhat")
+        self._linear = L.span("w_bank", "chi_w" if self.config.method == "residual" else "fhat")
         nlin = self._linear.stop
         cols = Layout([("state", nlin), ("y", m), ("u", p)])
         M = np.zeros((nlin, cols.size))
@@ -274,6 +353,8 @@ class Diagnoser:
         v /= full.scale[:, None]
         M[L.fhat] = v[l:]
         M[L.fhat, L.u_prev] -= np.eye(p)
+        if self.config.method == "residual":
+            self._residual_rows(M, cols)
         M.setflags(write=False)
         self.step_map, self.step_cols = M, cols
         w = L.span("w_bank", "w_full")
@@ -284,6 +365,41 @@ class Diagnoser:
         self._block_sum = np.kron(np.eye(p), np.ones(m))
         self._z = np.zeros(cols.size)  # scratch input of the step map (overwritten each step)
         self._zi = np.zeros(w.stop + m)  # scratch input of the instantaneous map
+
+    def _residual_rows(self, M: np.ndarray, cols: Layout) -> None:
+        """The 'residual' estimator's filters in the step map (class docstring), per bank observer i.
+
+        ``xi+ = Aw xi + K rho``, ``rho~ = Lw (rho - Hc xi)``; ``psi+ = F psi + H
+        u_i``, ``phi~`` the same whitening of ``Hc psi`` (state ``xi_phi``);
+        nuisance: the joint system ``[a; b]+ = [[F, 0], [K Hc, Aw]] [a; b]``,
+        output ``Lw Hc (a - b)``, carried as its 2r x 2r transition matrix ``N``
+        (row-major), so that ``chi~ = Cj N`` are the responses to unit initial states.
+        """
+        L, r, k = self.layout, self._wr, self._wk
+        i0 = L.w_bank.start
+        for i, (b, (Hc, K, Lw, Aw)) in enumerate(zip(self.bank, self._whiteners)):
+            wi = slice(i0, i0 + r)
+            i0 += r
+            blk = lambda part, size: slice(getattr(L, part).start + i * size, getattr(L, part).start + (i + 1) * size)
+            xi, psi, xp, nu = blk("wh_r", r), blk("psi", r), blk("wh_phi", r), blk("nu", 4 * r * r)
+            rw, pw, cw = blk("rho_w", k), blk("phi_w", k), blk("chi_w", 2 * r * k)
+            rho = np.zeros((k, cols.size))  # rho = U3 y - C~1 w_i
+            rho[:, cols.y] = b.U3
+            rho[:, wi] = -b.C1t
+            M[xi] = K @ rho
+            M[xi, xi] += Aw
+            M[rw] = Lw @ rho
+            M[rw, xi] -= Lw @ Hc
+            M[psi, psi] = b.F
+            M[psi, cols.u.start + i] = b.H[:, 0]
+            M[xp, psi] = K @ Hc
+            M[xp, xp] = Aw
+            M[pw, psi] = Lw @ Hc
+            M[pw, xp] = -Lw @ Hc
+            Aj = np.block([[b.F, np.zeros((r, r))], [K @ Hc, Aw]])
+            Cj = Lw @ np.hstack([Hc, -Hc])
+            M[nu, nu] = np.kron(Aj, np.eye(2 * r))  # row-major vec(Aj N)
+            M[cw, nu] = np.kron(Cj, np.eye(2 * r))  # row-major vec(Cj N), k x 2r
 
     def initial_state(self, w0_bank=None, w0_full=None) -> np.ndarray:
         """State at t0: observers at 0 (or the given values), no alarm, no estimate."""
@@ -330,13 +446,20 @@ class Diagnoser:
         st = state.copy()
         st[lin] = self.step_map @ z  # observers, memory, residuals, xhat, discrete fhat
         self._latch_alarms(st, t)
-        if self.config.method == "discrete":
+        residual = self.config.method == "residual"
+        if residual:
+            self._restart_filters(st, state, z)
+        if self.config.method in ("discrete", "residual"):
             fhat, u_ref, instrument = self._discrete_fault(st, state)
         else:
             fhat, u_ref = self._filtered_fault(st, y, u, ydot)
             st[L.fhat] = fhat
             instrument = u_ref
-        if fhat is not None and st[L.t_det] == st[L.t_det]:  # t_det not nan: detected
+        if residual and st[L.t_det] == st[L.t_det]:
+            self._residual_gamma(st)
+            st[L.gamma_hat] = st[L.gamma] * st[L.alarm]
+            st[L.gamma_std] = np.where(st[L.alarm] > 0, st[L.gamma_std], GAMMA_STD_UNKNOWN)
+        elif fhat is not None and st[L.t_det] == st[L.t_det]:  # t_det not nan: detected
             self._estimate_gamma(st, fhat, u_ref, instrument)
             st[L.gamma_hat] = st[L.gamma] * st[L.alarm]  # reported for isolated actuators only
             st[L.gamma_std] = np.where(st[L.alarm] > 0, st[L.gamma_std], GAMMA_STD_UNKNOWN)
@@ -377,6 +500,68 @@ class Diagnoser:
                              "P_fz", "P_uz", "W_aa", "W_ac", "W_cc"):
                     st[getattr(L, part).start + i] = 0.0
                 st[L.gamma_std.start + i] = GAMMA_STD_UNKNOWN
+
+    def _restart_filters(self, st: np.ndarray, state: np.ndarray, z: np.ndarray) -> None:
+        """'residual' estimator: at actuator i's new alarm its regression starts at this sample.
+
+        ``psi_i = 0``, ``xi_phi_i = 0`` and the nuisance transition ``N_i = I`` at
+        ``t_k`` (the step map is applied again with these pre-step values), and
+        the least-squares sums restart.
+        """
+        L = self.layout
+        new = np.flatnonzero((st[L.alarm] > 0) & (state[L.alarm] == 0))
+        if new.size == 0:
+            return
+        r, d = self._wr, self._wd
+        eye = np.eye(2 * r).ravel()
+        for i in new:
+            z[L.psi.start + i * r:L.psi.start + (i + 1) * r] = 0.0
+            z[L.wh_phi.start + i * r:L.wh_phi.start + (i + 1) * r] = 0.0
+            z[L.nu.start + i * eye.size:L.nu.start + (i + 1) * eye.size] = eye
+            for part, size in (("J", d * d), ("J2", d * d), ("bv", d)):
+                st[getattr(L, part).start + i * size:getattr(L, part).start + (i + 1) * size] = 0.0
+            st[L.n_obs.start + i] = 0.0
+        st[self._linear] = self.step_map @ z
+
+    def _residual_gamma(self, st: np.ndarray) -> None:
+        """Weighted least squares ``rho~ = gamma phi~ + X beta + eps`` per alarmed actuator (class docstring).
+
+        ``J = sum lambda^age x x'``, ``J2 = sum lambda^(2 age) x x'``, ``b = sum
+        lambda^age x rho~`` (``x = [phi~, X]``); ``theta = J^-1 b``, ``var(gamma)
+        = g' J2 g`` with ``g = J^-1 e_1`` (unit white ``eps``), times the noise
+        scale squared.  Held (std :data:`GAMMA_STD_UNKNOWN`) until ``d`` samples
+        and while that std is not below it.
+        """
+        L, c = self.layout, self.config
+        p, k, r, d = self.system.p, self._wk, self._wr, self._wd
+        lam = self._alpha_g
+        rho, phi = st[L.rho_w].reshape(p, k), st[L.phi_w].reshape(p, k)
+        chi = st[L.chi_w].reshape(p, k, 2 * r)
+        J, J2, bv = st[L.J].reshape(p, d, d), st[L.J2].reshape(p, d, d), st[L.bv].reshape(p, d)
+        n, gamma, std = st[L.n_obs], st[L.gamma], st[L.gamma_std]
+        rhs = np.zeros((d, 2))
+        rhs[0, 1] = 1.0
+        prior = np.diag(np.r_[0.0, np.full(2 * r, NUISANCE_PRIOR)])
+        for i in np.flatnonzero(st[L.alarm] > 0):
+            X = np.empty((k, d))
+            X[:, 0], X[:, 1:] = phi[i], chi[i]
+            XX = X.T @ X
+            J[i] = lam * J[i] + XX
+            J2[i] = lam * lam * J2[i] + XX
+            bv[i] = lam * bv[i] + X.T @ rho[i]
+            n[i] += 1.0
+            if n[i] < d:
+                continue
+            rhs[:, 0] = bv[i]
+            try:
+                sol = np.linalg.solve(J[i] + prior, rhs)
+            except np.linalg.LinAlgError:
+                continue
+            g = sol[:, 1]
+            sd = self._noise_scale * np.sqrt(max(float(g @ J2[i] @ g), 0.0))
+            if np.isfinite(sd) and sd < GAMMA_STD_UNKNOWN and np.isfinite(sol[0, 0]):
+                gamma[i] = min(max(float(sol[0, 0]), 0.0), c.gamma_max)
+                std[i] = sd
 
     def _discrete_fault(self, st: np.ndarray, state: np.ndarray):
         """Eq. (22) on the ZOH model: the step map's ``fhat`` rows, valid from the second sample.

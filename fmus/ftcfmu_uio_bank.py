@@ -73,6 +73,7 @@ class UioBank(FtcSlave):
         self.gamma_hat = np.zeros(P)
         self.gamma_std = np.full(P, GAMMA_STD_UNKNOWN)
         self.gamma_batch = d.gamma_batch
+        self.noise_std = np.broadcast_to(np.asarray(d.noise_std, float), (M,)).copy()
         self.dstate = None
         self.diag = None
 
@@ -97,7 +98,11 @@ class UioBank(FtcSlave):
              description="time constant of the residual-norm low-pass filter (0 = none)")
         integer(self, "estimator", causality="parameter",
                 description="fault estimator: 0 = discrete (eq. 22 on the ZOH model), 1 = filtered "
-                            "(derivative-free filtered continuous eq. 22)")
+                            "(derivative-free filtered continuous eq. 22), 3 = residual (eq. 22 for f_hat; "
+                            "gamma_hat by least squares on the whitened bank residual)")
+        real_vector(self, "noise_std", "noise_std", causality="parameter", unit=paper.OUTPUT_UNITS,
+                    description=[f"measurement-noise std of y[{k + 1}] the residual estimator is designed for"
+                                 for k in range(M)])
         real(self, "tau", causality="parameter", unit="s",
              description="filter time constant of the filtered estimator")
         real(self, "tau_gamma", causality="parameter", unit="s",
@@ -171,6 +176,7 @@ class UioBank(FtcSlave):
                                   method=_CODES[code], tau=float(self.tau),
                                   tau_gamma=float(self.tau_gamma), u_min=float(self.u_min),
                                   gamma_max=float(self.gamma_max), gamma_batch=float(self.gamma_batch),
+                                  noise_std=tuple(float(v) for v in self.noise_std),
                                   disturbance_order=int(self.disturbance_order))
         except ModelError as exc:
             raise self.config_error(f"diagnoser parameters: {exc}") from None

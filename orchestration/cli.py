@@ -79,7 +79,7 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--no-disturbance", action="store_true", help="switch the unknown input of eq. 29 off")
     c.add_argument("--noise-std", type=float, help="measurement noise std on every output (default 0)")
     c.add_argument("--seed", type=int, help="noise seed (default 0)")
-    c.add_argument("--estimator", help="fault estimator: discrete (default) | filtered")
+    c.add_argument("--estimator", help="fault and gamma estimator: discrete (default; residual with noise) | filtered | residual")
     c.add_argument("--activation", help="settled (default; confident with noise) | confident | oracle | immediate | "
                                         "never")
     c.add_argument("--tolerance", type=float,

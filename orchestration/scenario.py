@@ -34,9 +34,12 @@ VARIANTS = ("nominal", "disturbed", "faulty", "accommodated", "accommodated_orac
 FMU_NAMES = {"plant": "VtolPlant.fmu", "uio": "UioBank.fmu", "ctrl": "PimController.fmu"}
 
 #: Options with noise: unset filter options take these, in ``ftcfmu run`` and in campaigns (else
-#: the Scenario defaults).  The confident activation with a 1 s IV window: 20 seeds at std 1e-3 (benchmarks/noise_study.py),
-#: final max |x - x_disturbed| median 9.7e-3 against 0.16 with the settled test (tau_gamma 0.2).
-NOISY_DEFAULTS = {"residual_tau": 0.01, "tau_gamma": 1.0, "delta_settle": 0.02, "activation": "confident"}
+#: the Scenario defaults).  The residual gamma estimator (least squares on the whitened bank
+#: residual, 1 s window) and the confident activation on its standard error: at std 1e-3, 100 seeds
+#: (benchmarks/noise_study.py), gamma_hat2 error 0.02 % rms at 0.5 s after the fault (IV on the
+#: discrete fhat: ~1 %), activation 64 ms after the fault (0.43 s), final max |x - x_disturbed| 1e-3 (7.8e-3).
+NOISY_DEFAULTS = {"residual_tau": 0.01, "tau_gamma": 1.0, "delta_settle": 0.02, "activation": "confident",
+                  "estimator": "residual"}
 #: The noise threshold is calibrated on a run with seed + CALIBRATION_SEED_OFFSET.
 CALIBRATION_SEED_OFFSET = 1000
 #: The plant's ``noise_seed`` is an fmi2Integer (32-bit); the calibration seed must fit too.
@@ -231,7 +234,7 @@ def scenario_system(sc: Scenario, variant: str, fmu_dir: str | Path = "fmus",
     thr = np.broadcast_to(np.asarray(threshold, float), (N_U,))  # one for all, or one per bank observer
     uio = {"h": sc.step, **{f"threshold[{j + 1}]": float(thr[j]) for j in range(N_U)},
            "hold_time": sc.hold_time, "residual_tau": sc.residual_tau, "tau_gamma": sc.tau_gamma,
-           "estimator": ESTIMATOR_CODES[sc.estimator]}
+           "estimator": ESTIMATOR_CODES[sc.estimator], **{f"noise_std[{i + 1}]": sc.noise_std for i in range(N_Y)}}
     ctrl = {"h": sc.step, "activation_test": ACTIVATION_CODES[act], "delta_th": sc.delta_th,
             "delta_settle": sc.delta_settle, "window": sc.window, "tolerance": sc.tolerance,
             "confidence": sc.confidence}

@@ -400,7 +400,7 @@ def run_failing(unzipdir: str, start: dict, mode: str = "init") -> dict:
                                            "gamma[2] = 1.0 must be in [0, 1)"),
     ("VtolPlant", {"noise_std[3]": -0.5}, "noise_std[3] = -0.5 must be finite and >= 0"),
     ("VtolPlant", {"A[2,3]": "nan"}, "parameter A[2,3] = nan is not finite"),
-    ("UioBank", {"estimator": 5}, "estimator = 5 must be 0 (discrete) or 1 (filtered)"),
+    ("UioBank", {"estimator": 5}, "estimator = 5 must be 0 (discrete) or 1 (filtered) or 3 (residual)"),
     ("UioBank", {"gamma_max": 1.0}, "gamma_max = 1.0 must be in [0, 1)"),
     ("PimController", {"activation_test": 5}, "activation_test = 5 must be"),
     ("PimController", {"confidence": 1.0}, "confidence = 1.0 must be in (0, 1)"),
