@@ -42,13 +42,17 @@ and ``Hc = -C~1``::
 
 ``n`` is stationary coloured noise (the Lyapunov model of :mod:`~.thresholds`).
 Its steady-state Kalman predictor (innovations form, correlated process and
-measurement noise, ``R = diag(noise_std^2)``) is a fixed linear whitening
-filter ``W``: ``W n`` is white with unit covariance.  ``W`` applied to ``rho``
-and to ``Hc psi`` (``psi`` restarted at actuator i's alarm) gives
-``rho~ = gamma_i phi~ + X beta + eps``, where the 2 r nuisance columns ``X`` are
-the whitened free responses of ``psi`` and of the whitener's state from the
-alarm time (they absorb the fault's effect between onset and alarm, which
-the alarm time does not tell).  Exponentially weighted least squares
+measurement noise, ``R = diag(noise_std^2)``, gain ``K``, ``Aw = F - K Hc``)
+is a fixed linear whitening filter: ``rho~ = Lw (rho - Hc xi)``, ``xi+ = Aw xi
++ K rho``, is white with unit covariance on noise alone.  The fault's part of
+``rho~`` is ``gamma_i Lw Hc delta`` with ``delta = psi - xi_fault``, and
+``delta+ = Aw delta + H u_i``.  So with ``delta`` restarted at 0 at actuator
+i's alarm, ``phi~ = Lw Hc delta`` and the r nuisance columns ``X = Lw Hc
+Aw^(k - k_alarm)`` (the free response from ``delta`` at the alarm, which
+carries the fault's effect between onset and alarm that the alarm time does
+not tell)::
+
+    rho~_k = gamma_i phi~_k + X_k beta + eps_k,   eps white, unit covariance.  Exponentially weighted least squares
 (``tau_gamma``) on ``[phi~, X]`` gives ``gamma_i`` and its sandwich standard
 error ``sqrt(g' J2 g)`` (``J``, ``J2``: the information with weights
 ``lambda^age``, ``lambda^(2 age)``, ``g = J^-1 e_1``): exact for white
@@ -84,6 +88,7 @@ VAR_FLOOR = 0.25  #: gamma variance >= this fraction of its lag-0 batch-means va
 #: 'residual' estimator: weak prior (relative to the unit whitened noise) on the nuisance
 #: columns, so that their information may decay under the window's forgetting
 NUISANCE_PRIOR = 1e-200
+PIVOT_TOL = 1e-10  #: 'residual' estimator: a Cholesky pivot below this fraction of its diagonal = singular
 CALIBRATION_FACTOR = 2.0  #: threshold = factor x largest fault-free residual norm
 CALIBRATION_SKIP = 0.1  #: observer start-up excluded from the calibration (s)
 
@@ -111,6 +116,43 @@ def calibrate_threshold(t: np.ndarray, norms: np.ndarray, *, factor: float = CAL
     if not keep.any():
         raise ModelError(f"calibration run of {t[-1] - t[0]} s is shorter than its start-up skip {skip} s")
     return float(factor * np.max(np.asarray(norms, float)[keep]))
+
+
+def _spd_solve(J: list[float], d: int, b: list[float], prior: float):
+    """``(theta_0, g)`` with ``theta = A^-1 b``, ``g = A^-1 e_1``, ``A = J + prior diag(0, 1, ..., 1)`` (row-major).
+
+    Cholesky in plain floats (closed form for d = 2, the VTOL bank); None when
+    a pivot falls below :data:`PIVOT_TOL` of its diagonal entry (singular: too
+    few samples, or no excitation).
+    """
+    if d == 2:
+        a, o, cc = J[0], J[1], J[3] + prior
+        if not a > 0:
+            return None
+        schur = cc - o * o / a
+        if not schur > PIVOT_TOL * cc:
+            return None
+        det = a * schur
+        return (cc * b[0] - o * b[1]) / det, [cc / det, -o / det]
+    Lc = [0.0] * (d * d)
+    for j in range(d):
+        diag = J[j * d + j] + (prior if j else 0.0)
+        s = diag - sum(Lc[j * d + q] ** 2 for q in range(j))
+        if not s > PIVOT_TOL * abs(diag):
+            return None
+        ljj = Lc[j * d + j] = s ** 0.5
+        for i in range(j + 1, d):
+            Lc[i * d + j] = (J[i * d + j] - sum(Lc[i * d + q] * Lc[j * d + q] for q in range(j))) / ljj
+    out = []
+    for rhs in (b, [1.0] + [0.0] * (d - 1)):
+        w = [0.0] * d
+        for i in range(d):  # L w = rhs
+            w[i] = (rhs[i] - sum(Lc[i * d + q] * w[q] for q in range(i))) / Lc[i * d + i]
+        x = [0.0] * d
+        for i in range(d - 1, -1, -1):  # L' x = w
+            x[i] = (w[i] - sum(Lc[q * d + i] * x[q] for q in range(i + 1, d))) / Lc[i * d + i]
+        out.append(x)
+    return out[0][0], out[1]
 
 
 @dataclass(frozen=True)
@@ -265,7 +307,7 @@ class Diagnoser:
         if len(orders) != 1 or min(orders) == 0:
             raise ModelError(f"the residual estimator needs bank observers of one order > 0, got {sorted(orders)}")
         self._wr, self._wk = self.bank[0].order, self.bank[0].U3.shape[0]
-        self._wd = 1 + 2 * self._wr  # gamma + the nuisance columns
+        self._wd = 1 + self._wr  # gamma + the nuisance columns
         self._whiteners = []
         for b in self.bank:
             Hc = -b.C1t
@@ -285,8 +327,8 @@ class Diagnoser:
                  ("residuals", p * s.m), ("xhat", s.n), ("fhat", p)]  # evaluations at t_k
         if self.config.method == "residual":  # its linear filters, per bank observer (class docstring)
             r, k, d = self._wr, self._wk, self._wd
-            parts += [("wh_r", p * r), ("psi", p * r), ("wh_phi", p * r), ("nu", p * 2 * r * 2 * r),  # states
-                      ("rho_w", p * k), ("phi_w", p * k), ("chi_w", p * k * 2 * r)]  # whitened, at t_k
+            parts += [("wh_r", p * r), ("delta", p * r), ("nu", p * r * r),  # states
+                      ("rho_w", p * k), ("phi_w", p * k), ("chi_w", p * k * r)]  # whitened, at t_k
         parts += [
                  # the rest: counters, residual evaluation and latched alarms, gamma least squares
                  ("have_prev", None), ("k", None),
@@ -369,11 +411,9 @@ class Diagnoser:
     def _residual_rows(self, M: np.ndarray, cols: Layout) -> None:
         """The 'residual' estimator's filters in the step map (class docstring), per bank observer i.
 
-        ``xi+ = Aw xi + K rho``, ``rho~ = Lw (rho - Hc xi)``; ``psi+ = F psi + H
-        u_i``, ``phi~`` the same whitening of ``Hc psi`` (state ``xi_phi``);
-        nuisance: the joint system ``[a; b]+ = [[F, 0], [K Hc, Aw]] [a; b]``,
-        output ``Lw Hc (a - b)``, carried as its 2r x 2r transition matrix ``N``
-        (row-major), so that ``chi~ = Cj N`` are the responses to unit initial states.
+        ``xi+ = Aw xi + K rho``, ``rho~ = Lw (rho - Hc xi)``; ``delta+ = Aw delta
+        + H u_i``, ``phi~ = Lw Hc delta``; the nuisance transition ``N+ = Aw N``
+        (r x r, row-major), ``X = Lw Hc N``.
         """
         L, r, k = self.layout, self._wr, self._wk
         i0 = L.w_bank.start
@@ -381,8 +421,8 @@ class Diagnoser:
             wi = slice(i0, i0 + r)
             i0 += r
             blk = lambda part, size: slice(getattr(L, part).start + i * size, getattr(L, part).start + (i + 1) * size)
-            xi, psi, xp, nu = blk("wh_r", r), blk("psi", r), blk("wh_phi", r), blk("nu", 4 * r * r)
-            rw, pw, cw = blk("rho_w", k), blk("phi_w", k), blk("chi_w", 2 * r * k)
+            xi, dl, nu = blk("wh_r", r), blk("delta", r), blk("nu", r * r)
+            rw, pw, cw = blk("rho_w", k), blk("phi_w", k), blk("chi_w", k * r)
             rho = np.zeros((k, cols.size))  # rho = U3 y - C~1 w_i
             rho[:, cols.y] = b.U3
             rho[:, wi] = -b.C1t
@@ -390,16 +430,11 @@ class Diagnoser:
             M[xi, xi] += Aw
             M[rw] = Lw @ rho
             M[rw, xi] -= Lw @ Hc
-            M[psi, psi] = b.F
-            M[psi, cols.u.start + i] = b.H[:, 0]
-            M[xp, psi] = K @ Hc
-            M[xp, xp] = Aw
-            M[pw, psi] = Lw @ Hc
-            M[pw, xp] = -Lw @ Hc
-            Aj = np.block([[b.F, np.zeros((r, r))], [K @ Hc, Aw]])
-            Cj = Lw @ np.hstack([Hc, -Hc])
-            M[nu, nu] = np.kron(Aj, np.eye(2 * r))  # row-major vec(Aj N)
-            M[cw, nu] = np.kron(Cj, np.eye(2 * r))  # row-major vec(Cj N), k x 2r
+            M[dl, dl] = Aw
+            M[dl, cols.u.start + i] = b.H[:, 0]
+            M[pw, dl] = Lw @ Hc
+            M[nu, nu] = np.kron(Aw, np.eye(r))  # row-major vec(Aw N)
+            M[cw, nu] = np.kron(Lw @ Hc, np.eye(r))  # row-major vec(Lw Hc N), k x r
 
     def initial_state(self, w0_bank=None, w0_full=None) -> np.ndarray:
         """State at t0: observers at 0 (or the given values), no alarm, no estimate."""
@@ -504,19 +539,19 @@ class Diagnoser:
     def _restart_filters(self, st: np.ndarray, state: np.ndarray, z: np.ndarray) -> None:
         """'residual' estimator: at actuator i's new alarm its regression starts at this sample.
 
-        ``psi_i = 0``, ``xi_phi_i = 0`` and the nuisance transition ``N_i = I`` at
+        ``delta_i = 0`` and the nuisance transition ``N_i = I`` at
         ``t_k`` (the step map is applied again with these pre-step values), and
         the least-squares sums restart.
         """
         L = self.layout
-        new = np.flatnonzero((st[L.alarm] > 0) & (state[L.alarm] == 0))
-        if new.size == 0:
+        now, before = st[L.alarm].tolist(), state[L.alarm].tolist()
+        if now == before:  # latched alarms: a change is a new one
             return
+        new = [i for i, (a, b) in enumerate(zip(now, before)) if a and not b]
         r, d = self._wr, self._wd
-        eye = np.eye(2 * r).ravel()
+        eye = np.eye(r).ravel()
         for i in new:
-            z[L.psi.start + i * r:L.psi.start + (i + 1) * r] = 0.0
-            z[L.wh_phi.start + i * r:L.wh_phi.start + (i + 1) * r] = 0.0
+            z[L.delta.start + i * r:L.delta.start + (i + 1) * r] = 0.0
             z[L.nu.start + i * eye.size:L.nu.start + (i + 1) * eye.size] = eye
             for part, size in (("J", d * d), ("J2", d * d), ("bv", d)):
                 st[getattr(L, part).start + i * size:getattr(L, part).start + (i + 1) * size] = 0.0
@@ -529,39 +564,52 @@ class Diagnoser:
         ``J = sum lambda^age x x'``, ``J2 = sum lambda^(2 age) x x'``, ``b = sum
         lambda^age x rho~`` (``x = [phi~, X]``); ``theta = J^-1 b``, ``var(gamma)
         = g' J2 g`` with ``g = J^-1 e_1`` (unit white ``eps``), times the noise
-        scale squared.  Held (std :data:`GAMMA_STD_UNKNOWN`) until ``d`` samples
-        and while that std is not below it.
+        scale squared.  Held (std :data:`GAMMA_STD_UNKNOWN`) until ``d`` samples,
+        while ``J`` is numerically singular (Cholesky pivot below
+        :data:`PIVOT_TOL` of its diagonal) and while that std is not below
+        :data:`GAMMA_STD_UNKNOWN`.  Plain floats: d is 3 for the VTOL bank, where
+        tiny-array numpy calls cost several times more.
         """
         L, c = self.layout, self.config
-        p, k, r, d = self.system.p, self._wk, self._wr, self._wd
+        k, r, d = self._wk, self._wr, self._wd
         lam = self._alpha_g
-        rho, phi = st[L.rho_w].reshape(p, k), st[L.phi_w].reshape(p, k)
-        chi = st[L.chi_w].reshape(p, k, 2 * r)
-        J, J2, bv = st[L.J].reshape(p, d, d), st[L.J2].reshape(p, d, d), st[L.bv].reshape(p, d)
-        n, gamma, std = st[L.n_obs], st[L.gamma], st[L.gamma_std]
-        rhs = np.zeros((d, 2))
-        rhs[0, 1] = 1.0
-        prior = np.diag(np.r_[0.0, np.full(2 * r, NUISANCE_PRIOR)])
-        for i in np.flatnonzero(st[L.alarm] > 0):
-            X = np.empty((k, d))
-            X[:, 0], X[:, 1:] = phi[i], chi[i]
-            XX = X.T @ X
-            J[i] = lam * J[i] + XX
-            J2[i] = lam * lam * J2[i] + XX
-            bv[i] = lam * bv[i] + X.T @ rho[i]
-            n[i] += 1.0
-            if n[i] < d:
+        lam2 = lam * lam
+        alarm = st[L.alarm].tolist()
+        rho_all, phi_all, chi_all = st[L.rho_w].tolist(), st[L.phi_w].tolist(), st[L.chi_w].tolist()
+        J_all, J2_all, b_all, n_all = st[L.J].tolist(), st[L.J2].tolist(), st[L.bv].tolist(), st[L.n_obs].tolist()
+        gamma, std = st[L.gamma].tolist(), st[L.gamma_std].tolist()
+        dd = d * d
+        for i, on in enumerate(alarm):
+            if not on:
                 continue
-            rhs[:, 0] = bv[i]
-            try:
-                sol = np.linalg.solve(J[i] + prior, rhs)
-            except np.linalg.LinAlgError:
+            J, J2, bv = J_all[i * dd:(i + 1) * dd], J2_all[i * dd:(i + 1) * dd], b_all[i * d:(i + 1) * d]
+            J = [lam * v for v in J]
+            J2 = [lam2 * v for v in J2]
+            bv = [lam * v for v in bv]
+            for j in range(k):  # one whitened residual coordinate at a time: x x' and x rho
+                x = [phi_all[i * k + j]] + chi_all[(i * k + j) * r:(i * k + j + 1) * r]
+                rj = rho_all[i * k + j]
+                for a in range(d):
+                    xa = x[a]
+                    bv[a] += xa * rj
+                    for b in range(d):
+                        J[a * d + b] += xa * x[b]
+                        J2[a * d + b] += xa * x[b]
+            J_all[i * dd:(i + 1) * dd], J2_all[i * dd:(i + 1) * dd], b_all[i * d:(i + 1) * d] = J, J2, bv
+            n_all[i] += 1.0
+            if n_all[i] < d:
                 continue
-            g = sol[:, 1]
-            sd = self._noise_scale * np.sqrt(max(float(g @ J2[i] @ g), 0.0))
-            if np.isfinite(sd) and sd < GAMMA_STD_UNKNOWN and np.isfinite(sol[0, 0]):
-                gamma[i] = min(max(float(sol[0, 0]), 0.0), c.gamma_max)
+            sol = _spd_solve(J, d, bv, NUISANCE_PRIOR)
+            if sol is None:
+                continue
+            theta, g = sol
+            var = sum(g[a] * J2[a * d + b] * g[b] for a in range(d) for b in range(d))
+            sd = self._noise_scale * (var ** 0.5 if var > 0 else 0.0)
+            if sd < GAMMA_STD_UNKNOWN and theta == theta:  # sd finite, theta not nan
+                gamma[i] = min(max(theta, 0.0), c.gamma_max)
                 std[i] = sd
+        st[L.J], st[L.J2], st[L.bv], st[L.n_obs] = J_all, J2_all, b_all, n_all
+        st[L.gamma], st[L.gamma_std] = gamma, std
 
     def _discrete_fault(self, st: np.ndarray, state: np.ndarray):
         """Eq. (22) on the ZOH model: the step map's ``fhat`` rows, valid from the second sample.

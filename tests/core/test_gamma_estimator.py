@@ -50,26 +50,31 @@ def test_whitened_residual_is_white_with_unit_variance():
         assert np.all(np.abs(ac) < 4.5 / np.sqrt(n)), (lag, ac)  # white: |acf| ~ N(0, 1/n)
 
 
-def test_least_squares_equals_batch_weighted_lstsq():
-    cfg = DiagnoserConfig(h=H, tau_gamma=0.05, method="residual", noise_std=0.02)
+@pytest.mark.parametrize("order", [1, 0])  # bank order 1: d = 2 (closed form); order 2: d = 3, k = 2 (Cholesky)
+def test_least_squares_equals_batch_weighted_lstsq(order):
+    cfg = DiagnoserConfig(h=H, tau_gamma=0.05, method="residual", noise_std=0.02, disturbance_order=order,
+                          bank_poles=None if order else (-20.0, -25.0))
     diag = Diagnoser(vtol_system(), cfg)
-    L, d, lam = diag.layout, diag._wd, np.exp(-H / 0.05)
+    L, d, k, lam = diag.layout, diag._wd, diag._wk, np.exp(-H / 0.05)
+    assert (d, k) == ((2, 1) if order else (3, 2))
     st = diag.initial_state()
     st[L.alarm] = [0.0, 1.0]  # only actuator 2 is estimated
     rng = np.random.default_rng(3)
     T = 120
-    X = rng.standard_normal((T, d))
-    X[:, 1:] *= np.exp(-0.05 * np.arange(T))[:, None]  # nuisance columns decay like free responses
-    y = 0.4 * X[:, 0] + X[:, 1:] @ np.array([0.3, -0.2]) + 0.1 * rng.standard_normal(T)
-    for k in range(T):
-        st[L.phi_w.start + 1] = X[k, 0]
-        st[L.chi_w.start + 2:L.chi_w.start + 4] = X[k, 1:]
-        st[L.rho_w.start + 1] = y[k]
+    X = rng.standard_normal((T, k, d))  # k whitened residual coordinates per sample
+    X[:, :, 1:] *= np.exp(-0.05 * np.arange(T))[:, None, None]  # nuisance columns decay like free responses
+    y = X @ np.r_[0.4, rng.standard_normal(d - 1)] + 0.1 * rng.standard_normal((T, k))
+    r = d - 1
+    for t in range(T):
+        st[L.phi_w.start + k:L.phi_w.start + 2 * k] = X[t, :, 0]
+        st[L.chi_w.start + k * r:L.chi_w.start + 2 * k * r] = X[t, :, 1:].ravel()  # actuator 2's nuisance
+        st[L.rho_w.start + k:L.rho_w.start + 2 * k] = y[t]
         diag._residual_gamma(st)
-    w = lam ** np.arange(T - 1, -1, -1.0)  # weight of each sample at the end
-    theta = np.linalg.lstsq(X * np.sqrt(w)[:, None], y * np.sqrt(w), rcond=None)[0]
-    Ji = np.linalg.inv(X.T @ (w[:, None] * X))
-    cov = Ji @ X.T @ ((w ** 2)[:, None] * X) @ Ji
+    w = np.repeat(lam ** np.arange(T - 1, -1, -1.0), k)  # weight of each row at the end
+    Xr, yr = X.reshape(T * k, d), y.ravel()
+    theta = np.linalg.lstsq(Xr * np.sqrt(w)[:, None], yr * np.sqrt(w), rcond=None)[0]
+    Ji = np.linalg.inv(Xr.T @ (w[:, None] * Xr))
+    cov = Ji @ Xr.T @ ((w ** 2)[:, None] * Xr) @ Ji
     assert st[L.gamma][1] == pytest.approx(theta[0], rel=1e-9)
     assert st[L.gamma_std][1] == pytest.approx(0.02 * np.sqrt(cov[0, 0]), rel=1e-6)  # scaled by noise_std
     assert st[L.gamma][0] == 0.0 and st[L.gamma_std][0] == GAMMA_STD_UNKNOWN  # not alarmed: untouched

@@ -251,6 +251,22 @@ def test_bank_matches_core(bank_fmpy, loop):
                                   np.where(np.isnan(loop.alarm_times), -1.0, loop.alarm_times))
 
 
+def test_bank_residual_estimator_matches_core(unzipped):
+    """Estimator 3 (residual) with noise_std: the FMU's gamma_hat and gamma_std equal the core's."""
+    cfg = dict(threshold=(1.3e-3, 1.3e-3), residual_tau=0.01, tau_gamma=1.0, method="residual", noise_std=1e-3)
+    plant = paper_plant(noise_std=1e-3, seed=4)
+    loop = simulate_closed_loop(plant, paper_diagnoser(**cfg), paper_controller("never"), 2.6, H)
+    assert 2.0 < loop.detection_time < 2.05
+    start = {"estimator": 3, "residual_tau": 0.01, "tau_gamma": 1.0, "threshold[1]": 1.3e-3, "threshold[2]": 1.3e-3,
+             **{f"noise_std[{i}]": 1e-3 for i in range(1, 5)}}
+    res = simulate_fmu(unzipped["UioBank"], stop_time=2.6, step_size=H, output_interval=H, start_values=start,
+                       input=signal(Y + U, np.hstack([loop.y, loop.u])), output=GH + GS)
+    after = slice(1, None)  # row k + 1 holds what do_step k produced
+    np.testing.assert_allclose(columns(res, GH)[after], loop.gamma_hat[:-1], rtol=0, atol=ATOL)
+    np.testing.assert_allclose(columns(res, GS)[after], loop.gamma_std[:-1], rtol=0, atol=ATOL)
+    assert abs(loop.gamma_hat[-2, 1] - 0.7) < 5 * loop.gamma_std[-2, 1] < 0.01  # really estimating
+
+
 def controller_inputs(loop, oracle: bool) -> np.ndarray:
     """Inputs at t_k as in the loop: diagnoser outputs of step k - 1 (zeros at k = 0)."""
     prev = lambda a: np.vstack([np.zeros((1, a.shape[1])), a[:-1]])  # noqa: E731
