@@ -23,10 +23,16 @@ core's rule on a fault-free run with seed 1000) or ``fixed``.
 1, 2 and 5 s, noise-free and at std 1e-3): detection delay from the onset,
 and the gamma_hat2 error at the end of the ramp + 0.5 s and at the end.
 
+``--delays`` prints what limits the final tracking error: at std 1e-3 (seed 0),
+the confident test's tolerance is swept so that the activation comes later,
+with the activation delay, the final max |x - x_disturbed| and the final
+gamma_hat2 error of each.
+
 Usage::
 
     python benchmarks/noise_study.py [--seeds 100] [--noise 1e-3 1e-2] [--threshold-mode designed]
     python benchmarks/noise_study.py --ramps
+    python benchmarks/noise_study.py --delays
 """
 from __future__ import annotations
 
@@ -128,6 +134,19 @@ def ramps(a):
             print(f"| {ramp:g} s | {noise:g} | {(r.detection_time - T_F) * 1e3:.3g} ms | {e1:.2g} | {e2:.2g} |")
 
 
+def delays(a, noise=1e-3, seed=0):
+    cfg = config(a, noise, thresholds(a, noise))
+    ref = paper_closed_loop(STOP, fault=False, noise_std=noise, seed=seed, activation="never", diagnoser=cfg)[0]
+    print(f"noise std {noise:g}, seed {seed}, estimator {a.estimator}: the confident test's tolerance delays the activation")
+    print("| tolerance | activation after the fault | final max \\|x - x_disturbed\\| | final \\|γ̂2 - 0.7\\| |")
+    print("|---|---|---|---|")
+    for tol in (0.05, 0.002, 0.0005, 0.0002):
+        act = ActivationConfig(test="confident", tolerance=tol, confidence=a.confidence)
+        r = paper_closed_loop(STOP, noise_std=noise, seed=seed, activation=act, diagnoser=cfg)[0]
+        print(f"| {tol:g} | {r.activation_time - T_F:.3f} s | {np.max(np.abs(r.x[-1] - ref.x[-1])):.2g} | "
+              f"{abs(r.gamma_hat[-2, 1] - G):.1g} |")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=100)
@@ -145,9 +164,13 @@ def main():
     ap.add_argument("--delta-settle", type=float, default=NOISY["delta_settle"])
     ap.add_argument("--window", type=float, default=ActivationConfig.window)
     ap.add_argument("--ramps", action="store_true", help="print the slow-fault table instead")
+    ap.add_argument("--delays", action="store_true", help="print the tracking error against the activation delay")
     a = ap.parse_args()
     if a.ramps:
         ramps(a)
+        return
+    if a.delays:
+        delays(a)
         return
     for noise in a.noise:
         study(a, noise)

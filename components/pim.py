@@ -173,8 +173,10 @@ class ActivationConfig:
       * ``'confident'`` (online): ``gamma_hat`` is known within ``tolerance``
         (relative) with probability ``confidence``: ``z gamma_std <= tolerance
         gamma_hat`` with ``z`` the two-sided normal quantile of ``confidence``
-        and ``gamma_std`` the estimator's own standard error (batch means,
-        :class:`~.diagnosis.Diagnoser`), and ``gamma_hat >= gamma_min``.
+        and ``gamma_std`` the estimator's own standard error
+        (:class:`~.diagnosis.Diagnoser`: the weighted least squares' sandwich
+        variance for the 'residual' estimator, the default with noise; batch
+        means for the others), and ``gamma_hat >= gamma_min``.
     """
 
     test: str = "settled"

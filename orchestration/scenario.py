@@ -35,10 +35,11 @@ FMU_NAMES = {"plant": "VtolPlant.fmu", "uio": "UioBank.fmu", "ctrl": "PimControl
 
 #: Options with noise: unset filter options take these, in ``ftcfmu run`` and in campaigns (else
 #: the Scenario defaults).  The residual gamma estimator (least squares on the whitened bank
-#: residual, 1 s window) and the confident activation on its standard error: at std 1e-3, 100 seeds
-#: (benchmarks/noise_study.py), gamma_hat2 error 0.02 % rms at 0.5 s after the fault (IV on the
-#: discrete fhat: ~1 %), activation 64 ms after the fault (0.43 s), final max |x - x_disturbed| 1e-3 (7.8e-3).
-NOISY_DEFAULTS = {"residual_tau": 0.01, "tau_gamma": 1.0, "delta_settle": 0.02, "activation": "confident",
+#: residual, 0.2 s window) and the confident activation on its standard error; measured by
+#: ``python benchmarks/noise_study.py --seeds 100`` (README, noise table).  The window: 1 s lags a
+#: ramp fault (``--ramps``: 0.12 error at the end of a 5 s ramp against 1.3e-3 with 0.2 s) for no gain
+#: on the 0.5 s targets.  ``--estimator discrete`` with noise wants ``--tau-gamma 1`` (its IV is noisier).
+NOISY_DEFAULTS = {"residual_tau": 0.01, "tau_gamma": 0.2, "delta_settle": 0.02, "activation": "confident",
                   "estimator": "residual"}
 #: The noise threshold is calibrated on a run with seed + CALIBRATION_SEED_OFFSET.
 CALIBRATION_SEED_OFFSET = 1000
