@@ -28,11 +28,16 @@ the confident test's tolerance is swept so that the activation comes later,
 with the activation delay, the final max |x - x_disturbed| and the final
 gamma_hat2 error of each.
 
+``--cost`` prints the per-step CPU time of ``Diagnoser.step`` (the UioBank's
+model code) with each gamma estimator on the same noisy inputs (std 1e-3),
+before the fault (0.2-1.9 s) and after it (3-6 s): best of 3.
+
 Usage::
 
     python benchmarks/noise_study.py [--seeds 100] [--noise 1e-3 1e-2] [--threshold-mode designed]
     python benchmarks/noise_study.py --ramps
     python benchmarks/noise_study.py --delays
+    python benchmarks/noise_study.py --cost
 """
 from __future__ import annotations
 
@@ -147,6 +152,31 @@ def delays(a, noise=1e-3, seed=0):
               f"{abs(r.gamma_hat[-2, 1] - G):.1g} |")
 
 
+def cost(a, noise=1e-3):
+    import time
+
+    from ftcfmu.components.lti import vtol_system
+
+    cfg = config(a, noise, thresholds(a, noise))
+    r = paper_closed_loop(STOP, noise_std=noise, seed=0, activation="never", diagnoser=cfg)[0]
+    print(f"us per Diagnoser.step (CPU clock, best of 3), noise std {noise:g}, tau_gamma {a.tau_gamma:g} s")
+    for method in ("discrete", "residual"):
+        d = Diagnoser(vtol_system(), DiagnoserConfig(**{**cfg.__dict__, "method": method}))
+        cells = []
+        for k0, k1 in ((200, 1900), (3000, 6000)):
+            s0 = d.initial_state()
+            for k in range(k0):
+                s0 = d.step(s0, r.t[k], r.y[k], r.u[k])
+            best = np.inf
+            for _ in range(3):
+                st, t0 = s0.copy(), time.process_time()
+                for k in range(k0, k1):
+                    st = d.step(st, r.t[k], r.y[k], r.u[k])
+                best = min(best, (time.process_time() - t0) / (k1 - k0))
+            cells.append(best * 1e6)
+        print(f"{method:<10} before the fault {cells[0]:6.1f}   after it {cells[1]:6.1f}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=100)
@@ -165,12 +195,16 @@ def main():
     ap.add_argument("--window", type=float, default=ActivationConfig.window)
     ap.add_argument("--ramps", action="store_true", help="print the slow-fault table instead")
     ap.add_argument("--delays", action="store_true", help="print the tracking error against the activation delay")
+    ap.add_argument("--cost", action="store_true", help="print the per-step cost of each gamma estimator")
     a = ap.parse_args()
     if a.ramps:
         ramps(a)
         return
     if a.delays:
         delays(a)
+        return
+    if a.cost:
+        cost(a)
         return
     for noise in a.noise:
         study(a, noise)
