@@ -40,7 +40,7 @@ RESIDUAL_TAU = 0.005
 
 
 def run(method: str, noise: float, seed: int, threshold=1e-6, faulty: bool = True, residual_tau: float = 0.0):
-    cfg = DiagnoserConfig(h=H, method=method, threshold=threshold, residual_tau=residual_tau)
+    cfg = DiagnoserConfig(h=H, method=method, threshold=threshold, residual_tau=residual_tau, noise_std=noise)
     return paper_closed_loop(STOP, h=H, onset=T_F, fault=faulty, noise_std=noise, seed=seed,
                              activation="never", diagnoser=cfg)[0]
 
