@@ -20,8 +20,8 @@ input ``u_k`` applied over ``[t_k, t_k + h)``:
 * the loss-of-effectiveness estimate (eq. 24 corrected), by one of two
   schemes: ``method='residual'`` regresses the bank residual on the known
   input's response (:meth:`Diagnoser._residual_gamma`, below); the other
-  methods compute ``gamma_i = -f_i / u_i`` as an instrumental-variable least-squares ratio over an
-  exponentially weighted window that restarts at actuator i's own alarm, ``-S(f z) / S(u
+  methods compute ``gamma_i = -f_i / u_i`` as an instrumental-variable
+  least-squares ratio over an exponentially weighted window that restarts at actuator i's own alarm, ``-S(f z) / S(u
   z)``, with the instrument ``z = u_{k-2}`` for the 'discrete' estimator
   (``z = u`` otherwise).  Plain least squares ``-S(f u) / S(u u)`` is biased
   under measurement noise because ``u_{k-1} = G e - K xhat_{k-1}`` and
@@ -52,8 +52,9 @@ Aw^(k - k_alarm)`` (the free response from ``delta`` at the alarm, which
 carries the fault's effect between onset and alarm that the alarm time does
 not tell)::
 
-    rho~_k = gamma_i phi~_k + X_k beta + eps_k,   eps white, unit covariance.  Exponentially weighted least squares
-(``tau_gamma``) on ``[phi~, X]`` gives ``gamma_i`` and its sandwich standard
+    rho~_k = gamma_i phi~_k + X_k beta + eps_k,   eps white, unit covariance.
+
+Exponentially weighted least squares (``tau_gamma``) on ``[phi~, X]`` gives ``gamma_i`` and its sandwich standard
 error ``sqrt(g' J2 g)`` (``J``, ``J2``: the information with weights
 ``lambda^age``, ``lambda^(2 age)``, ``g = J^-1 e_1``): exact for white
 whitened noise.  All filters are linear and run inside the stacked step map;

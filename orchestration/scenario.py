@@ -129,6 +129,8 @@ class Scenario:
             raise ScenarioError(f"noise std = {self.noise_std} must be >= 0")
         if self.estimator not in SAMPLED_ESTIMATORS:
             raise ScenarioError(f"estimator {self.estimator!r} must be one of {sorted(SAMPLED_ESTIMATORS)}")
+        if self.estimator == "residual" and not self.tau_gamma > 0:
+            raise ScenarioError(f"--tau-gamma {self.tau_gamma} must be > 0 for the residual estimator")
         if self.activation not in ACTIVATION_CODES:
             raise ScenarioError(f"activation {self.activation!r} must be one of {sorted(ACTIVATION_CODES)}")
         if not 0 < self.confidence < 1:

@@ -170,6 +170,7 @@ def test_sequential_faults_each_detected_estimated_accommodated(tmp_path):
     (["--algorithm", "euler"], "invalid choice: 'euler'"),
     (["--actuator", "3"], "unknown actuator 3"),
     (["--estimator", "magic"], "estimator 'magic'"),
+    (["--noise-std", "1e-3", "--tau-gamma", "0"], "--tau-gamma 0.0 must be > 0 for the residual estimator"),
 ])
 def test_bad_values_fail_before_any_fmu_runs(tmp_path, args, message):
     p = _cli("run", "--out", str(tmp_path / "out"), "--fmu-dir", str(tmp_path / "fmus"), *args, cwd=tmp_path)
