@@ -34,9 +34,13 @@ VARIANTS = ("nominal", "disturbed", "faulty", "accommodated", "accommodated_orac
 FMU_NAMES = {"plant": "VtolPlant.fmu", "uio": "UioBank.fmu", "ctrl": "PimController.fmu"}
 
 #: Options with noise: unset filter options take these, in ``ftcfmu run`` and in campaigns (else
-#: the Scenario defaults).  The confident activation with a 1 s IV window: 20 seeds at std 1e-3 (benchmarks/noise_study.py),
-#: final max |x - x_disturbed| median 9.7e-3 against 0.16 with the settled test (tau_gamma 0.2).
-NOISY_DEFAULTS = {"residual_tau": 0.01, "tau_gamma": 1.0, "delta_settle": 0.02, "activation": "confident"}
+#: the Scenario defaults).  The residual gamma estimator (least squares on the whitened bank
+#: residual, 0.2 s window) and the confident activation on its standard error; measured by
+#: ``python benchmarks/noise_study.py --seeds 100`` (README, noise table).  The window: 1 s lags a
+#: ramp fault (``--ramps``: 0.12 error at the end of a 5 s ramp against 1.3e-3 with 0.2 s) for no gain
+#: on the 0.5 s targets.  ``--estimator discrete`` with noise wants ``--tau-gamma 1`` (its IV is noisier).
+NOISY_DEFAULTS = {"residual_tau": 0.01, "tau_gamma": 0.2, "delta_settle": 0.02, "activation": "confident",
+                  "estimator": "residual"}
 #: The noise threshold is calibrated on a run with seed + CALIBRATION_SEED_OFFSET.
 CALIBRATION_SEED_OFFSET = 1000
 #: The plant's ``noise_seed`` is an fmi2Integer (32-bit); the calibration seed must fit too.
@@ -132,6 +136,8 @@ class Scenario:
             raise ScenarioError(f"noise std = {self.noise_std} must be >= 0")
         if self.estimator not in SAMPLED_ESTIMATORS:
             raise ScenarioError(f"estimator {self.estimator!r} must be one of {sorted(SAMPLED_ESTIMATORS)}")
+        if self.estimator == "residual" and not self.tau_gamma > 0:
+            raise ScenarioError(f"--tau-gamma {self.tau_gamma} must be > 0 for the residual estimator")
         if self.activation not in ACTIVATION_CODES:
             raise ScenarioError(f"activation {self.activation!r} must be one of {sorted(ACTIVATION_CODES)}")
         if not 0 < self.confidence < 1:
@@ -247,7 +253,7 @@ def scenario_system(sc: Scenario, variant: str, fmu_dir: str | Path = "fmus",
     thr = np.broadcast_to(np.asarray(threshold, float), (N_U,))  # one for all, or one per bank observer
     uio = {"h": sc.sample_time, **{f"threshold[{j + 1}]": float(thr[j]) for j in range(N_U)},
            "hold_time": sc.hold_time, "residual_tau": sc.residual_tau, "tau_gamma": sc.tau_gamma,
-           "estimator": ESTIMATOR_CODES[sc.estimator]}
+           "estimator": ESTIMATOR_CODES[sc.estimator], **{f"noise_std[{i + 1}]": sc.noise_std for i in range(N_Y)}}
     ctrl = {"h": sc.sample_time, "activation_test": ACTIVATION_CODES[act], "delta_th": sc.delta_th,
             "delta_settle": sc.delta_settle, "window": sc.window, "tolerance": sc.tolerance,
             "confidence": sc.confidence}
