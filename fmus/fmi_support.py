@@ -430,7 +430,22 @@ class FtcSlave(Fmi2Slave):
         "do_step", "terminate", "_set_fmu_state")
 
     _buf: np.ndarray | None = None
-    _stale = True
+    #: ``_flags[0]``, shared with ftcfmu's C wrapper (:meth:`_ftcfmu_io`): which outputs are stale.
+    #: 0 fresh, 1 an input was set (the feedthrough outputs are stale), 2 anything else changed
+    #: (every output is stale); :attr:`_stale` reads and writes it.
+    STALE_INPUTS, STALE_ALL = 1, 2
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._flags = np.full(1, self.STALE_ALL, dtype=np.intc)
+
+    @property
+    def _stale(self) -> bool:
+        return bool(self._flags[0])
+
+    @_stale.setter
+    def _stale(self, value: bool) -> None:
+        self._flags[0] = self.STALE_ALL if value else 0
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         # pythonfmu 0.7.0 turns a Python exception into fmi2Fatal with the text
@@ -491,6 +506,50 @@ class FtcSlave(Fmi2Slave):
         if idx is None or not writable:
             return super().set_real(vrs, values)
         self._buf[idx] = values
+
+    # -- ftcfmu's C wrapper: one Python call per cycle ----------------------------
+    _IO_INPUT, _IO_OUTPUT, _IO_FEEDTHROUGH = 1, 2, 3
+
+    def _ftcfmu_io(self) -> tuple[int, int, int, bytes, tuple[np.ndarray, np.ndarray]] | None:
+        """The I/O buffer as ftcfmu's wrapper (``fmus/wrapper/ftcfmu_fmi2.c``) uses it, or None.
+
+        Returns ``(buffer address, buffer size, flags address, table, keep-alive)``: the
+        wrapper's ``fmi2SetReal``/``fmi2GetReal`` of inputs and outputs read and write
+        ``self._buf`` directly (no Python call) and keep ``self._flags[0]`` up to date;
+        ``table`` is native ``int32`` triples ``(value reference, buffer index, kind)``,
+        kind 1 input, 2 output, 3 output with direct feedthrough.  The wrapper calls
+        :meth:`_ftcfmu_refresh` before a read that needs fresh outputs and
+        :meth:`_ftcfmu_step` for ``fmi2DoStep``.  The wrapper holds the keep-alive
+        arrays, so the addresses stay valid for the instance's life (``bind_buffer``
+        binds once; the arrays are only ever updated in place).
+        """
+        if self._buf is None:
+            return None
+        deps = registry_of(self)["depends_on"]
+        rows = []
+        for vr, i in self._buf_index.items():
+            v = self.vars[vr]
+            if v.causality == Fmi2Causality.input:
+                rows.append((vr, i, self._IO_INPUT))
+            elif v.causality == Fmi2Causality.output:
+                d = deps.get(v.name)  # None: depends on every input (FMI's default)
+                rows.append((vr, i, self._IO_FEEDTHROUGH if d is None or d else self._IO_OUTPUT))
+        table = np.array(rows, dtype=np.int32).reshape(-1, 3)
+        return (self._buf.ctypes.data, self._buf.size, self._flags.ctypes.data, table.tobytes(),
+                (self._buf, self._flags))
+
+    def _ftcfmu_refresh(self) -> None:
+        """Refresh the outputs for the wrapper's read (the inputs or the state changed)."""
+        self.refresh_outputs()
+        self._flags[0] = 0
+
+    def _ftcfmu_step(self, current_time: float, step_size: float) -> bool:
+        """``fmi2DoStep`` for the wrapper: the step, then the outputs a read right after it sees."""
+        ok = self.do_step(current_time, step_size)
+        if ok:
+            self.refresh_outputs()  # same inputs as the read that follows, unless inputs are set first
+            self._flags[0] = 0
+        return ok
 
     # -- shared checks -------------------------------------------------------
     def check_finite_parameters(self) -> None:

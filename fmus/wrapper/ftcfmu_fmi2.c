@@ -32,6 +32,7 @@
 #include <pthread.h>
 #include <stdarg.h>
 #include <stddef.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -108,6 +109,7 @@ typedef struct _ts PyThreadState;
     X(PyObject *, PyLong_FromLong, (long)) \
     X(PyObject *, PyLong_FromUnsignedLong, (unsigned long)) \
     X(long, PyLong_AsLong, (PyObject *)) \
+    X(void *, PyLong_AsVoidPtr, (PyObject *)) \
     X(PyObject *, PyFloat_FromDouble, (double)) \
     X(double, PyFloat_AsDouble, (PyObject *)) \
     X(PyObject *, PyBool_FromLong, (long)) \
@@ -150,11 +152,24 @@ typedef struct {
     int visible;
     PyObject *cls, *inst, *log_queue;
     PyObject *m_set_real, *m_get_real, *m_do_step;
+    /* The slave's I/O buffer (FtcSlave._ftcfmu_io), NULL for other slaves: fmi2SetReal of
+     * inputs and fmi2GetReal of inputs/outputs use it directly, without Python. */
+    double *io_buf;
+    size_t io_size;
+    int *io_flags;          /* slave._flags[0]: 0 fresh, 1 inputs set, 2 all outputs stale */
+    int32_t *io_index;      /* by value reference: index into io_buf, or -1 */
+    unsigned char *io_kind; /* by value reference: IO_* */
+    size_t io_n;            /* length of io_index/io_kind (largest value reference + 1) */
+    PyObject *io_keep;      /* the buffer and flag arrays, alive as long as we point into them */
+    PyObject *m_refresh;
     char **strings; /* fmi2GetString results, valid until the next call */
     size_t n_strings;
     double last_successful_time;
     int terminated;
 } Comp;
+
+enum { IO_NONE, IO_INPUT, IO_OUTPUT, IO_FEEDTHROUGH }; /* = FtcSlave._IO_* */
+enum { FRESH, STALE_INPUTS, STALE_ALL };                /* = slave._flags[0] */
 
 /* ------------------------------------------------------------------------- */
 /* logging                                                                     */
@@ -382,9 +397,75 @@ static void clear_strings(Comp *c)
 
 static void drop_instance(Comp *c)
 {
-    PyObject **objs[] = {&c->inst, &c->log_queue, &c->m_set_real, &c->m_get_real, &c->m_do_step};
+    PyObject **objs[] = {&c->inst, &c->log_queue, &c->m_set_real, &c->m_get_real, &c->m_do_step,
+                         &c->io_keep, &c->m_refresh};
     for (size_t j = 0; j < sizeof objs / sizeof objs[0]; j++)
         if (*objs[j]) { py.Py_DecRef(*objs[j]); *objs[j] = NULL; }
+    free(c->io_index);
+    free(c->io_kind);
+    c->io_index = NULL;
+    c->io_kind = NULL;
+    c->io_buf = NULL;
+    c->io_flags = NULL;
+    c->io_n = c->io_size = 0;
+}
+
+/* Take the slave's I/O buffer if it offers one (FtcSlave._ftcfmu_io); GIL held.
+ * 0 (with or without a buffer) or -1 (exception pending). */
+static int attach_io(Comp *c)
+{
+    PyObject *f = py.PyObject_GetAttrString(c->inst, "_ftcfmu_io");
+    if (!f) { py.PyErr_Clear(); return 0; } /* not an FtcSlave: the Python protocol only */
+    PyObject *r = py.PyObject_CallObject(f, NULL);
+    py.Py_DecRef(f);
+    if (!r) return -1;
+    if (r == py.None) { py.Py_DecRef(r); return 0; }
+    PyObject *it[5] = {NULL};
+    int rc = -1;
+    if (py.PySequence_Size(r) != 5) {
+        py.PyErr_Clear();
+        log_msg(c, fmi2Error, "logStatusError", "%s: _ftcfmu_io must return 5 items", c->name);
+        goto out;
+    }
+    for (Py_ssize_t i = 0; i < 5; i++)
+        if (!(it[i] = py.PySequence_GetItem(r, i))) goto out;
+    char *table;
+    Py_ssize_t len;
+    double *buf = py.PyLong_AsVoidPtr(it[0]);
+    long size = py.PyLong_AsLong(it[1]);
+    int *flags = py.PyLong_AsVoidPtr(it[2]);
+    if (py.PyErr_Occurred() || py.PyBytes_AsStringAndSize(it[3], &table, &len) != 0) goto out;
+    size_t rows = (size_t)len / (3 * sizeof(int32_t)), n = 0;
+    const int32_t *t = (const int32_t *)table;
+    for (size_t i = 0; i < rows; i++)
+        if (t[3 * i] >= 0 && (size_t)t[3 * i] + 1 > n) n = (size_t)t[3 * i] + 1;
+    c->io_index = malloc((n ? n : 1) * sizeof *c->io_index);
+    c->io_kind = calloc(n ? n : 1, 1);
+    for (size_t i = 0; i < n; i++) c->io_index[i] = -1;
+    for (size_t i = 0; i < rows; i++) {
+        int32_t vr = t[3 * i], idx = t[3 * i + 1], kind = t[3 * i + 2];
+        if (vr < 0 || idx < 0 || idx >= size || kind <= IO_NONE || kind > IO_FEEDTHROUGH) continue;
+        c->io_index[vr] = idx;
+        c->io_kind[vr] = (unsigned char)kind;
+    }
+    c->io_n = n;
+    c->io_buf = buf;
+    c->io_size = (size_t)size;
+    c->io_flags = flags;
+    c->io_keep = it[4];
+    it[4] = NULL;
+    rc = 0;
+out:
+    for (int i = 0; i < 5; i++)
+        if (it[i]) py.Py_DecRef(it[i]);
+    py.Py_DecRef(r);
+    return rc;
+}
+
+/* Every output stale: after any call into the slave other than the hot path. */
+static void mark_stale(Comp *c)
+{
+    if (c->io_flags) *c->io_flags = STALE_ALL;
 }
 
 /* The most derived Fmi2Slave subclass defined in module `modname` (new ref) or NULL. */
@@ -447,7 +528,10 @@ static int make_instance(Comp *c)
     /* bound methods of the hot path, looked up once */
     if (!(c->m_set_real = py.PyObject_GetAttrString(c->inst, "set_real"))) goto out;
     if (!(c->m_get_real = py.PyObject_GetAttrString(c->inst, "get_real"))) goto out;
-    if (!(c->m_do_step = py.PyObject_GetAttrString(c->inst, "do_step"))) goto out;
+    if (attach_io(c) != 0) goto out;
+    /* with the buffer, one Python call per step: the step and the refreshed outputs */
+    if (!(c->m_do_step = py.PyObject_GetAttrString(c->inst, c->io_buf ? "_ftcfmu_step" : "do_step"))) goto out;
+    if (c->io_buf && !(c->m_refresh = py.PyObject_GetAttrString(c->inst, "_ftcfmu_refresh"))) goto out;
     rc = 0;
 out:
     if (v) py.Py_DecRef(v);
@@ -610,6 +694,7 @@ static fmi2Status call_method(Comp *c, const char *method, PyObject *a, PyObject
 {
     PyObject *m = py.PyObject_GetAttrString(c->inst, method);
     PyObject *r = m ? py.PyObject_CallFunctionObjArgs(m, a, b, d, NULL) : NULL;
+    if (strncmp(method, "get_", 4) != 0 && strcmp(method, "_get_fmu_state") != 0) mark_stale(c);
     if (m) py.Py_DecRef(m);
     if (a) py.Py_DecRef(a);
     if (b) py.Py_DecRef(b);
@@ -702,6 +787,7 @@ static const char *GETTERS[] = {"get_real", "get_integer", "get_boolean", "get_s
 
 static fmi2Status set_values(Comp *c, int type, const fmi2ValueReference vr[], size_t n, const void *values)
 {
+    mark_stale(c); /* a parameter, or a batch the buffer does not hold */
     PyObject *vrs = vr_list(vr, n), *vals = py.PyList_New((Py_ssize_t)n);
     for (size_t i = 0; vals && i < n; i++) {
         PyObject *v = to_py(type, values, i);
@@ -787,8 +873,52 @@ static fmi2Status get_values(Comp *c, int type, const fmi2ValueReference vr[], s
     return fmi2OK;
 }
 
+/* The I/O buffer's kind of vr (IO_NONE: not in it). */
+static inline int io_kind(const Comp *c, fmi2ValueReference vr)
+{
+    return vr < c->io_n ? c->io_kind[vr] : IO_NONE;
+}
+
+/* fmi2SetReal of inputs only: straight into the buffer, no Python, no GIL. 1 if done. */
+static int fast_set(Comp *c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[])
+{
+    if (!c->io_buf) return 0;
+    for (size_t i = 0; i < n; i++)
+        if (io_kind(c, vr[i]) != IO_INPUT) return 0;
+    for (size_t i = 0; i < n; i++) c->io_buf[c->io_index[vr[i]]] = v[i];
+    if (*c->io_flags == FRESH) *c->io_flags = STALE_INPUTS;
+    return 1;
+}
+
+/* fmi2GetReal of buffered inputs/outputs: from the buffer, with one Python call to refresh
+ * the outputs first only if the read includes a stale one. -1 if not for the buffer. */
+static int fast_get(Comp *c, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
+{
+    int refresh = 0;
+    if (!c->io_buf) return -1;
+    for (size_t i = 0; i < n; i++) {
+        int k = io_kind(c, vr[i]);
+        if (k == IO_NONE) return -1;
+        refresh |= (k == IO_FEEDTHROUGH && *c->io_flags != FRESH) || (k == IO_OUTPUT && *c->io_flags == STALE_ALL);
+    }
+    if (refresh) {
+        PyGILState_STATE g = py.PyGILState_Ensure();
+        PyObject *r = py.PyObject_CallObject(c->m_refresh, NULL);
+        fmi2Status st = r ? fmi2OK : py_fail(c, "refresh_outputs");
+        if (r) {
+            py.Py_DecRef(r);
+            drain_log(c);
+        }
+        py.PyGILState_Release(g);
+        if (st != fmi2OK) return st;
+    }
+    for (size_t i = 0; i < n; i++) v[i] = c->io_buf[c->io_index[vr[i]]];
+    return fmi2OK;
+}
+
 EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[])
 {
+    if (fast_set(c, vr, n, v)) return fmi2OK;
     GIL_CALL(set_values(c, T_REAL, vr, n, v));
 }
 EXPORT fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[])
@@ -805,6 +935,8 @@ EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], 
 }
 EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
 {
+    int st = fast_get(c, vr, n, v);
+    if (st >= 0) return (fmi2Status)st;
     GIL_CALL(get_values(c, T_REAL, vr, n, v));
 }
 EXPORT fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[])
