@@ -10,9 +10,11 @@ the number of workers, on local vs Dask, or on a resume (only the ``wall``
 numbers vary).
 
 Every scenario is a co-simulation of the three FMUs under
-:func:`ftcfmu.orchestration.master.run`.  The workers receive the FMUs as
+:class:`ftcfmu.orchestration.master.Master`.  The workers receive the FMUs as
 bytes (:func:`fmu_payload`) and unpack them once into a private folder, so a
-Dask worker needs neither this repository nor a shared file system.
+Dask worker needs neither this repository nor a shared file system.  A worker
+process instantiates each FMU once and reuses it for all its jobs
+(:func:`worker_session`: ``fmi2Reset`` between scenarios, also after a failed one).
 """
 from __future__ import annotations
 
@@ -106,13 +108,34 @@ def _cols(res: np.ndarray, name: str, n: int) -> np.ndarray:
     return np.column_stack([res[f"{name}[{i + 1}]"] for i in range(n)])
 
 
-def run_job(job: Job, fmu_dir: Path) -> dict[str, Any]:
-    """Run one job; a scenario whose FMU fails returns ``status = "failed"`` with the error (never raises)."""
-    from .master import run
+_SESSION = None
+
+
+def worker_session():
+    """This process's :class:`~ftcfmu.orchestration.session.Session` (created on first use, closed at exit)."""
+    global _SESSION
+    if _SESSION is None or _SESSION.closed:
+        import atexit
+        from multiprocessing import util
+
+        from .session import Session
+
+        _SESSION = Session()
+        atexit.register(_SESSION.close)
+        util.Finalize(_SESSION, _SESSION.close, exitpriority=10)  # pool workers leave by os._exit
+    return _SESSION
+
+
+def run_job(job: Job, fmu_dir: Path, session=None) -> dict[str, Any]:
+    """Run one job; a scenario whose FMU fails returns ``status = "failed"`` with the error (never raises).
+
+    The FMU instances come from ``session`` (default: :func:`worker_session`).
+    """
+    from .master import Master
 
     start = time.perf_counter()
     try:
-        res = run(job_system(job, fmu_dir))
+        res = Master(job_system(job, fmu_dir)).run(session=session or worker_session())
         if job.kind == "reference":
             norms = _cols(res, "uio.r_norm", N_U)
             return {"key": job.key, "x_final": _cols(res, "plant.x", 4)[-1], "y": _cols(res, "plant.y", 4),

@@ -164,6 +164,25 @@ def _read_md(comp_name: str, fmu: Path, where: str) -> ModelDescription:
     return md
 
 
+#: model descriptions already read, by (FMU file, mtime, size): a campaign checks thousands of
+#: systems over the same few FMUs (read-only objects; a rebuilt FMU has a new key)
+_MD_CACHE: dict[tuple[str, int, int], ModelDescription] = {}
+
+
+def _read_md_cached(comp_name: str, fmu: Path, where: str) -> ModelDescription:
+    try:
+        st = fmu.stat()
+    except OSError:
+        return _read_md(comp_name, fmu, where)  # its error names the missing file
+    key = (str(fmu.resolve()), st.st_mtime_ns, st.st_size)
+    md = _MD_CACHE.get(key)
+    if md is None:
+        if len(_MD_CACHE) >= 64:
+            _MD_CACHE.clear()
+        md = _MD_CACHE[key] = _read_md(comp_name, fmu, where)
+    return md
+
+
 def _array_shape(name: str, variables: dict[str, ModelVariable]) -> tuple[int, ...] | None:
     """Shape of the FMU's array ``name`` (from ``name[i,j]`` variables), None if it has none."""
     pat = re.compile(re.escape(name) + r"\[(\d+(?:,\d+)*)\]")
@@ -233,7 +252,7 @@ def check_system(system: System) -> CheckedSystem:
         if comp.name in seen:
             raise SystemFileError("duplicate component name", where, comp.name)
         seen.add(comp.name)
-        md = _read_md(comp.name, Path(comp.fmu), where)
+        md = _read_md_cached(comp.name, Path(comp.fmu), where)
         variables = {v.name: v for v in md.modelVariables}
         comps.append(CheckedComponent(comp.name, Path(comp.fmu), md, variables,
                                       _resolve_starts(comp, variables, where)))

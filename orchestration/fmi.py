@@ -205,6 +205,10 @@ class Instance:
     def terminate(self) -> None:
         self.call("fmi2Terminate", self._slave.terminate)
 
+    def reset(self) -> None:
+        """``fmi2Reset``: back to "instantiated" (for reuse by :mod:`~ftcfmu.orchestration.session`)."""
+        self.call("fmi2Reset", self._slave.reset)
+
     def functions(self, hook: CallHook | None = None) -> Functions:
         """The hot-path functions, each passed through ``hook`` once if given."""
         f = self._slave._functions  # the only read of fmpy's private table

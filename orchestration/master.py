@@ -39,9 +39,10 @@ import numpy as np
 
 from .checks import CheckedSystem, check_system
 from .faults import FaultInjector, make_injector
-from .fmi import FmiCallError, Instance, remove_unpacked, unpack
+from .fmi import FmiCallError, Instance
 from .results import ArrayRecorder, CsvRecorder, Recorder, Tee, to_structured
 from .schedule import LoopStop, build_layout, build_plans, first_non_finite, gauss_seidel_order, run_loop
+from .session import Session
 from .system import System
 
 __all__ = ["CallTimer", "Master", "NonFiniteError", "RunInterrupted", "RunStats", "SimulationError", "run"]
@@ -214,7 +215,7 @@ class Master:
 
     # ------------------------------------------------------------------
     def run(self, out_csv: str | Path | None = None, *, keep_rows: bool = True, flush_every: int = 100,
-            timed: bool = False, hook: Callable | None = None) -> np.ndarray:
+            timed: bool = False, hook: Callable | None = None, session: Session | None = None) -> np.ndarray:
         """Simulate; return the rows kept in memory as a structured array (``time`` + :attr:`columns`).
 
         Parameters
@@ -228,6 +229,9 @@ class Master:
             Time the FMI calls of the loop (:attr:`stats` ``.fmu_time``) with a :class:`CallTimer`.
         hook : callable, optional
             ``hook(call_name, function) -> function`` applied once to each hot-path FMI function.
+        session : Session, optional
+            Take the FMU instances from it and give them back reset at the end
+            (:mod:`~ftcfmu.orchestration.session`); default: a private one, closed at the end.
 
         Raises
         ------
@@ -251,16 +255,15 @@ class Master:
             recs.append(CsvRecorder(csv, chk.record, layout.record_idx, flush_every))
         recorder = (recs[0] if len(recs) == 1 else Tee(*recs) if recs
                     else Recorder(chk.record, layout.record_idx))  # nothing kept: rows counted
-        folders: dict[Path, Path] = {}
+        own = session is None
+        if own:
+            session = Session()
         instances: list[Instance] = []
         t = t0
         with _stop_flag() as stop, _sys_path_kept():
             try:
                 for c in chk.components:
-                    key = c.fmu.resolve()
-                    if key not in folders:
-                        folders[key] = unpack(key)
-                    instances.append(Instance(c.name, c.md.guid, c.md.coSimulation.modelIdentifier, folders[key]))
+                    instances.append(session.acquire(c.name, c.fmu, c.md.guid, c.md.coSimulation.modelIdentifier))
                 self._initialize(instances, t0, exp.stop, faults)
                 plans = build_plans(layout, chk, instances, values, hook)
                 if stop[0]:
@@ -289,9 +292,10 @@ class Master:
                 raise self._error(stopped, layout, values, recorder, memory, csv, stop[0]) from None
             finally:
                 recorder.close()
-                for inst in instances:
-                    inst.free()
-                remove_unpacked(list(folders.values()))
+                if own:
+                    session.close()  # frees the instances, removes the unpacked folders
+                else:
+                    session.release(instances)
         return memory.result() if memory is not None else to_structured(np.zeros((0, 1 + len(chk.record))),
                                                                        chk.record)
 
@@ -313,7 +317,8 @@ class Master:
                     faults: FaultInjector | None = None) -> None:
         chk = self.checked
         for inst, c in zip(instances, chk.components):
-            inst.instantiate(self.fmu_logging)
+            if not inst.instantiated:  # a session's reused instance is reset, not new
+                inst.instantiate(self.fmu_logging)
             inst.setup_experiment(t0, stop)
             for v, value in c.starts:
                 inst.set_start(v.type, v.name, v.valueReference, value)
