@@ -8,8 +8,15 @@ workers; 2 workers >= 1.8x faster than 1; set-up <= 5 % of a scenario)::
 The campaign is a random design (Latin hypercube) over actuator, magnitude,
 onset, ramp, noise and seed; the ratio runs the same ``--ratio-scenarios``
 scenarios with 1 and with 2 workers.  The set-up share is measured on one
-scenario in this process: ``Master`` construction + FMU unpack/instantiate/
-initialise/terminate/free (``run`` minus its stepping loop) over ``run``.
+scenario in this process, ``Master`` construction + everything in ``run`` but
+its stepping loop, over the whole: fresh (every FMU unpacked, loaded,
+instantiated and freed for the run) and reused (a campaign worker's
+:class:`~ftcfmu.orchestration.session.Session`: ``fmi2Reset`` between runs).
+The two ways back to a start state are timed per FMU as well: ``fmi2Reset`` +
+setup + initialisation, against ``fmi2SetFMUstate`` of a state saved after
+initialisation (cheaper, but only right for the same parameters: a campaign's
+scenarios differ in them, so workers reset).  ``--scenarios 0`` extrapolates
+the 1000-scenario time from the 2-worker ratio run instead of running it.
 """
 from __future__ import annotations
 
@@ -55,21 +62,63 @@ def campaign(n: int, workers: int, fmu_dir: Path, stop: float) -> float:
         shutil.rmtree(out, ignore_errors=True)
 
 
-def setup_share(fmu_dir: Path, stop: float, repeats: int = 3) -> tuple[float, float]:
+def setup_share(fmu_dir: Path, stop: float, repeats: int = 3, session=None) -> tuple[float, float, float]:
+    """Best of ``repeats``: (total s, set-up s, set-up share) of one scenario (``session``: reused FMUs)."""
     from ftcfmu.orchestration.master import Master
     from ftcfmu.orchestration.scenario import Scenario, scenario_system
 
+    system = scenario_system(Scenario(stop=stop), "accommodated", fmu_dir)
+    if session is not None:
+        Master(system).run(session=session)  # the worker's first scenario instantiates
     best = None
     for _ in range(repeats):
         t = time.perf_counter()
-        m = Master(scenario_system(Scenario(stop=stop), "accommodated", fmu_dir))
-        m.run()
+        m = Master(system)
+        m.run(session=session)
         total = time.perf_counter() - t
-        loop = m.stats.wall
-        if best is None or total < best[0]:
-            best = (total, loop)
-    total, loop = best
-    return total, (total - loop) / total
+        setup = total - m.stats.wall
+        if best is None or setup < best[1]:
+            best = (total, setup)
+    total, setup = best
+    return total, setup, setup / total
+
+
+def reset_vs_state(fmu_dir: Path, repeats: int = 20) -> dict[str, tuple[float, float]]:
+    """Per FMU, best time (s) of fmi2Reset + setupExperiment + initialisation and of fmi2SetFMUstate."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from ftcfmu.orchestration.scenario import FMU_NAMES
+
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in FMU_NAMES.values():
+            d = extract(str(fmu_dir / name), unzipdir=str(Path(tmp) / name))
+            md = read_model_description(d)
+            s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                          instanceName=name)
+            s.instantiate(loggingOn=False)
+
+            def init():
+                s.setupExperiment(startTime=0.0)
+                s.enterInitializationMode()
+                s.exitInitializationMode()
+            init()
+            state = s.getFMUstate()
+            best_reset = best_state = float("inf")
+            for _ in range(repeats):
+                t = time.perf_counter()
+                s.reset()
+                init()
+                best_reset = min(best_reset, time.perf_counter() - t)
+                t = time.perf_counter()
+                s.setFMUstate(state)
+                best_state = min(best_state, time.perf_counter() - t)
+            s.freeFMUstate(state)
+            s.terminate()
+            s.freeInstance()
+            out[Path(name).stem] = (best_reset, best_state)
+    return out
 
 
 def main() -> None:
@@ -81,16 +130,31 @@ def main() -> None:
     args = ap.parse_args()
     fmu_dir = Path(args.fmu_dir)
     ensure_fmus(fmu_dir)
+    from ftcfmu.orchestration.session import Session
+
     print(f"cores: {os.cpu_count()}, load average: {os.getloadavg()[0]:.2f}")
-    total, share = setup_share(fmu_dir, args.stop)
-    print(f"one scenario ({args.stop} s at 1 ms): {total:.3f} s, set-up share {100 * share:.1f} %")
+    total, setup, share = setup_share(fmu_dir, args.stop)
+    print(f"one scenario ({args.stop} s at 1 ms), fresh FMUs : {total:.3f} s, set-up {1e3 * setup:.1f} ms "
+          f"= {100 * share:.1f} %")
+    with Session() as session:
+        total, setup, share = setup_share(fmu_dir, args.stop, session=session)
+    print(f"one scenario ({args.stop} s at 1 ms), reused FMUs: {total:.3f} s, set-up {1e3 * setup:.1f} ms "
+          f"= {100 * share:.1f} % (target <= 5 %)")
+    for name, (reset, state) in reset_vs_state(fmu_dir).items():
+        print(f"  {name:<14} fmi2Reset + setup + init {1e3 * reset:6.2f} ms, fmi2SetFMUstate {1e3 * state:6.2f} ms")
+    w2 = None
     if args.ratio_scenarios:
         w1 = campaign(args.ratio_scenarios, 1, fmu_dir, args.stop)
         w2 = campaign(args.ratio_scenarios, 2, fmu_dir, args.stop)
-        print(f"{args.ratio_scenarios} scenarios: 1 worker {w1:.1f} s, 2 workers {w2:.1f} s, speed-up {w1 / w2:.2f}x")
+        print(f"{args.ratio_scenarios} scenarios: 1 worker {w1:.1f} s, 2 workers {w2:.1f} s, speed-up {w1 / w2:.2f}x "
+              "(target >= 1.8x)")
     if args.scenarios:
         w = campaign(args.scenarios, 2, fmu_dir, args.stop)
-        print(f"{args.scenarios} scenarios, 2 workers: {w:.1f} s ({args.scenarios / w:.2f} scenarios/s)")
+        print(f"{args.scenarios} scenarios, 2 workers: {w:.1f} s ({args.scenarios / w:.2f} scenarios/s; "
+              "target <= 180 s for 1000)")
+    elif w2 is not None:
+        print(f"1000 scenarios, 2 workers, extrapolated from the {args.ratio_scenarios}: "
+              f"{1000 * w2 / args.ratio_scenarios:.0f} s (target <= 180 s)")
 
 
 if __name__ == "__main__":

@@ -16,12 +16,19 @@ value-reference and value arrays built once.  The figure is the best of 3 repeat
 4x4 numpy step with 2 inputs and 10 outputs (stock ``Fmi2Slave`` accessors) is the
 floor: what pythonfmu's wrapper costs per cycle before any model code.
 
+The same table is printed for the three FMUs built with pythonfmu's stock binary
+(``FTCFMU_WRAPPER=stock``: three Python calls per cycle, ``set_real``, ``do_step``,
+``get_real``) next to ftcfmu's wrapper (inputs and outputs through the slave's I/O
+buffer in C, one Python call per cycle: ``_ftcfmu_step``), and for a minimal
+``FtcSlave`` (the same 4x4 step as ``Minimal``) built with ftcfmu's wrapper: the
+new floor.  ``--no-stock`` skips the stock builds.
+
 A second table times the same cycles on the slave's Python object itself
 (``set_real``, ``do_step``, ``get_real`` called directly, no FMI wrapper, no
 fmpy): the FMU's own code.  The difference between the two tables is what the
 wrapper and fmpy add.
 
-    python benchmarks/bench_fmus.py [--fmus DIR] [--repeat 3] [--cycles 3000] [--cpu]
+    python benchmarks/bench_fmus.py [--fmus DIR] [--repeat 3] [--cycles 3000] [--cpu] [--no-stock]
 
 ``--fmus`` defaults to a fresh build into a temporary directory.  ``--cpu`` times
 with the process's CPU clock instead of the wall clock: steadier on a shared,
@@ -32,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import os
 import subprocess
 import sys
 import tempfile
@@ -71,6 +79,59 @@ MINIMAL = textwrap.dedent('''
 ''')
 
 
+MINIMAL_FTC = textwrap.dedent('''
+    import numpy as np
+    from ftcfmu.fmus.fmi_support import FtcSlave, real_vector
+
+
+    class MinimalFtc(FtcSlave):
+        """Minimal's model on FtcSlave: x+ = A x + B u, y = 10 entries of [x, x, x] (one I/O buffer)."""
+
+        state_attributes = ("x", "A", "B")
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.A = np.eye(4) * 0.99
+            self.B = np.ones((4, 2)) * 1e-3
+            self.x = np.zeros(4)
+            self.u = np.zeros(2)
+            self.y = np.zeros(10)
+            real_vector(self, "u", "u", causality="input")
+            real_vector(self, "y", "y", causality="output", depends_on=())
+            self.bind_buffer()
+
+        def do_step(self, current_time, step_size):
+            self.x = self.A @ self.x + self.B @ self.u
+            self.y[:] = self.x[np.arange(10) % 4]
+            return True
+''')
+
+
+def build_minimal_ftc(out: Path) -> Path:
+    """Build the minimal FtcSlave with ftcfmu's build (and wrapper)."""
+    from ftcfmu.fmus.build import build_fmu
+
+    src = out / "minimal_ftc_src"
+    src.mkdir(parents=True, exist_ok=True)
+    (src / "ftcbench_minimal_ftc.py").write_text(MINIMAL_FTC)
+    return build_fmu(src / "ftcbench_minimal_ftc.py", out, validate=False)
+
+
+def build_stock(out: Path) -> dict[str, Path]:
+    """The three FMUs with pythonfmu's stock binary (``FTCFMU_WRAPPER=stock``)."""
+    from ftcfmu.fmus.build import build_all
+
+    old = os.environ.get("FTCFMU_WRAPPER")
+    os.environ["FTCFMU_WRAPPER"] = "stock"
+    try:
+        return {p.stem: p for p in build_all(out)}
+    finally:
+        if old is None:
+            del os.environ["FTCFMU_WRAPPER"]
+        else:
+            os.environ["FTCFMU_WRAPPER"] = old
+
+
 def build_minimal(out: Path) -> Path:
     """Build the floor-reference FMU in a child interpreter (pythonfmu must not run here first)."""
     src = out / "minimal_src"
@@ -92,7 +153,7 @@ def loop_inputs() -> dict[str, dict[str, np.ndarray]]:
         out[variant] = {"VtolPlant": r.u,
                         "UioBank": np.hstack([r.y, r.u]),
                         "PimController": np.hstack([r.xhat, prev(r.gamma_hat), prev(r.alarms), r.gamma]),
-                        "Minimal": r.u}
+                        "Minimal": r.u, "MinimalFtc": r.u}
     return out
 
 
@@ -100,7 +161,7 @@ INPUTS = {"VtolPlant": ["u[1]", "u[2]"],
           "UioBank": [f"y[{i}]" for i in range(1, 5)] + ["u[1]", "u[2]"],
           "PimController": ([f"x_hat[{i}]" for i in range(1, 5)] + ["gamma_hat[1]", "gamma_hat[2]"]
                             + ["alarm[1]", "alarm[2]", "gamma_true[1]", "gamma_true[2]"]),
-          "Minimal": ["u[1]", "u[2]"]}
+          "Minimal": ["u[1]", "u[2]"], "MinimalFtc": ["u[1]", "u[2]"]}
 PHASES = (("healthy", "faulty", 1000, 2000), ("faulty", "faulty", 3000, 6000),
           ("accommodated", "accommodated", 3000, 6000))
 
@@ -209,6 +270,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--cycles", type=int, default=3000)
     ap.add_argument("--cpu", action="store_true", help="time with the process CPU clock (shared machines)")
+    ap.add_argument("--no-stock", action="store_true", help="skip the stock-binary rows")
     args = ap.parse_args(argv)
     global CLOCK
     CLOCK = time.process_time if args.cpu else time.perf_counter
@@ -219,28 +281,36 @@ def main(argv=None) -> int:
 
             args.fmus = tmp / "fmus"
             build_all(args.fmus)
-        fmus = {n: args.fmus / f"{n}.fmu" for n in ("VtolPlant", "UioBank", "PimController")}
-        fmus["Minimal"] = build_minimal(tmp / "minimal")
+        rows = [(n, n, args.fmus / f"{n}.fmu") for n in ("VtolPlant", "UioBank", "PimController")]
+        if not args.no_stock:
+            stock = build_stock(tmp / "stock")
+            rows = [r for n, _, p in rows for r in ((n, n, p), (f"{n} stock", n, stock[n]))]
+        rows += [("Minimal stock", "Minimal", build_minimal(tmp / "minimal")),
+                 ("MinimalFtc", "MinimalFtc", build_minimal_ftc(tmp / "minimal_ftc"))]
         inputs = loop_inputs()
         print(f"us per setReal + doStep + getReal cycle (best of {args.repeat} x {args.cycles} cycles, "
               f"batched value references, {'CPU' if args.cpu else 'wall'} clock)")
-        print(f"{'FMU':<14}" + "".join(f"{p[0]:>14}" for p in PHASES))
-        for name, path in fmus.items():
+        print(f"{'FMU':<22}" + "".join(f"{p[0]:>14}" for p in PHASES))
+        for label, name, path in rows:
             cells = []
             for phase, variant, k0, k1 in PHASES:
-                fmu = Driven(path, tmp / "unzip" / phase, name)
+                fmu = Driven(path, tmp / "unzip" / label.replace(" ", "_") / phase, name)
                 try:
                     cells.append(time_phase(fmu, inputs[variant][name], k0, k1, args.repeat, args.cycles))
                 finally:
                     fmu.close()
-            print(f"{name:<14}" + "".join(f"{1e6 * c:>14.1f}" for c in cells))
-        print("(Minimal: stock pythonfmu FMU, one 4x4 numpy step, 2 inputs, 10 outputs: the wrapper's floor)")
+            print(f"{label:<22}" + "".join(f"{1e6 * c:>14.1f}" for c in cells), flush=True)
+        print("(stock: pythonfmu's binary, 3 Python calls per cycle; the others: ftcfmu's wrapper, 1 call.\n"
+              " Minimal: one 4x4 numpy step, 2 inputs, 10 outputs: the floor of each protocol)")
         print("\nthe same cycles on the slave's Python object (set_real, do_step, get_real; no wrapper, no fmpy)")
-        print(f"{'FMU':<14}" + "".join(f"{p[0]:>14}" for p in PHASES))
+        print(f"{'FMU':<22}" + "".join(f"{p[0]:>14}" for p in PHASES))
         for name, cls in python_classes().items():
             cells = [time_phase(InProcess(cls, name), inputs[variant][name], k0, k1, args.repeat, args.cycles)
                      for _, variant, k0, k1 in PHASES]
-            print(f"{name:<14}" + "".join(f"{1e6 * c:>14.1f}" for c in cells))
+            print(f"{name:<22}" + "".join(f"{1e6 * c:>14.1f}" for c in cells), flush=True)
+    if not args.no_stock:  # pythonfmu's stock binary can crash at interpreter exit (issue 16): skip it
+        sys.stdout.flush()
+        os._exit(0)
     return 0
 
 
