@@ -8,8 +8,10 @@ exported .ssp.  ``--cli`` adds the CLI path: ``ftcfmu run --system`` writing eve
 recorded variable to its CSV, per step as the difference between a 35 s and a 7 s
 run (target <= 50 us), and the CSV formatting per row (ours vs ``np.savetxt``).
 ``--memory`` prints the CLI's max RSS at stop 10 and stop 1000 (target: within 15 %).
+``--cpu`` adds the loop's time per step on this thread's CPU clock (steadier on a
+shared, loaded machine: the difference between the run and a 10-step run).
 
-    python benchmarks/bench_master.py --system SYSTEM.toml [--algorithm jacobi] [--repeat 5] [--cli] [--memory]
+    python benchmarks/bench_master.py --system SYSTEM.toml [--algorithm jacobi] [--repeat 5] [--cli] [--memory] [--cpu]
 """
 from __future__ import annotations
 
@@ -42,6 +44,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-libcosim", action="store_true")
     ap.add_argument("--cli", action="store_true", help="also time `ftcfmu run --system` (stop 7 and 35)")
     ap.add_argument("--memory", action="store_true", help="also the CLI's max RSS at stop 10 and 1000")
+    ap.add_argument("--cpu", action="store_true", help="also the loop per step on the thread CPU clock")
     ap.add_argument("--core", action="store_true",
                     help="also time the paper scenario in-process on the core library (no FMI)")
     args = ap.parse_args(argv)
@@ -62,6 +65,8 @@ def main(argv=None) -> int:
     print(f"master wall / step      : {wall * 1e6:9.2f} us")
     print(f"FMU calls / step        : {fmu * 1e6:9.2f} us")
     print(f"master overhead / step  : {over * 1e6:9.2f} us  ({100 * over / fmu:.1f} % of FMU time, target < 25 %)")
+    if args.cpu:
+        _cpu_split(m, args.repeat)
     if not args.no_libcosim:
         with tempfile.TemporaryDirectory() as d:
             ssp = export_ssp(m.system, Path(d) / "bench.ssp")
@@ -94,6 +99,22 @@ def main(argv=None) -> int:
         print(f"core loop, no FMI / step: {core * 1e6:9.2f} us  (paper scenario; our master is "
               f"{wall / core:.2f} x that)")
     return 0
+
+
+def _cpu_split(m: Master, repeat: int) -> None:
+    """The loop's thread CPU time per step: the run minus a 10-step run (no per-call clock: a
+    thread-CPU clock read costs ~2 us here, more than the calls it would time)."""
+    exp = m.system.experiment
+    short = Master(m.system.with_experiment(stop=exp.start + 10 * exp.step))
+    loops = []
+    for _ in range(repeat):
+        t = time.thread_time()
+        m.run()
+        full = time.thread_time() - t
+        t = time.thread_time()
+        short.run()
+        loops.append((full - (time.thread_time() - t)) / (exp.n_steps - 10))
+    print(f"master / step, CPU clock: {min(loops) * 1e6:9.2f} us  (thread CPU time, best of {repeat})")
 
 
 def _cli(system: str, stop: float, out: Path) -> tuple[float, int]:

@@ -120,14 +120,17 @@ class PimController(FtcSlave):
         self.bind_buffer()
 
     def refresh_outputs(self) -> None:
-        """u from the gains in force and the current x_hat input; mode, activation time, refusals."""
+        """u from the gains in force and the current x_hat input (the only feedthrough output)."""
         if self.cstate is not None:
-            c, st = self.ctrl, self.cstate
-            self.u[:] = c.control(st, self.x_hat)
-            t_act = c.activation_time(st)
-            self.status[:] = float(c.active(st)), (-1.0 if t_act != t_act else t_act), c.refusals(st)
-            ta = c.activation_times(st)
-            self.accommodation_time[:] = np.where(ta == ta, ta, -1.0)
+            self.u[:] = self.ctrl.control(self.cstate, self.x_hat)
+
+    def _write_status(self) -> None:
+        """mode, activation times, refusals: they change only with the state (init, do_step)."""
+        c, st = self.ctrl, self.cstate
+        t_act = c.activation_time(st)
+        self.status[:] = float(c.active(st)), (-1.0 if t_act != t_act else t_act), c.refusals(st)
+        ta = c.activation_times(st)
+        self.accommodation_time[:] = np.where(ta == ta, ta, -1.0)
 
     # ------------------------------------------------------------ configuration
     def exit_initialization_mode(self):
@@ -155,6 +158,7 @@ class PimController(FtcSlave):
             raise self.config_error(f"controller parameters: {exc}") from None
         self._oracle = act.test == "oracle"
         self.cstate = self.ctrl.initial_state()
+        self._write_status()
         self._stale = True
 
     # ------------------------------------------------------------------ stepping
@@ -163,5 +167,6 @@ class PimController(FtcSlave):
             return False
         self.cstate = self.ctrl.step(self.cstate, current_time, self.gamma_hat, self.alarm,
                                      self.gamma_true if self._oracle else None, self.gamma_std)
+        self._write_status()
         self._stale = True
         return True
