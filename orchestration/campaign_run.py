@@ -26,6 +26,7 @@ import math
 import os
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -108,22 +109,22 @@ def _cols(res: np.ndarray, name: str, n: int) -> np.ndarray:
     return np.column_stack([res[f"{name}[{i + 1}]"] for i in range(n)])
 
 
-_SESSION = None
+_SESSIONS = threading.local()  # a Dask worker may run tasks in several threads: one session each
 
 
 def worker_session():
-    """This process's :class:`~ftcfmu.orchestration.session.Session` (created on first use, closed at exit)."""
-    global _SESSION
-    if _SESSION is None or _SESSION.closed:
+    """This thread's :class:`~ftcfmu.orchestration.session.Session` (created on first use, closed at exit)."""
+    session = getattr(_SESSIONS, "session", None)
+    if session is None or session.closed:
         import atexit
         from multiprocessing import util
 
         from .session import Session
 
-        _SESSION = Session()
-        atexit.register(_SESSION.close)
-        util.Finalize(_SESSION, _SESSION.close, exitpriority=10)  # pool workers leave by os._exit
-    return _SESSION
+        session = _SESSIONS.session = Session()
+        atexit.register(session.close)
+        util.Finalize(session, session.close, exitpriority=10)  # pool workers leave by os._exit
+    return session
 
 
 def run_job(job: Job, fmu_dir: Path, session=None) -> dict[str, Any]:
