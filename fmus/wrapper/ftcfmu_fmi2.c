@@ -6,6 +6,20 @@
  * do_step, get_/set_ real/integer/boolean/string, _get/_set_fmu_state,
  * _fmu_state_to_bytes/_from_bytes, terminate, the log queue).
  *
+ * Hot path (ftcfmu's FtcSlave slaves)
+ * -----------------------------------
+ * At instantiation (and fmi2Reset) the slave's FtcSlave._ftcfmu_io gives the address
+ * of its I/O buffer (the float64 array its input/output arrays are views of), the
+ * address of its stale flag and a table value reference -> (buffer index, kind).
+ * fmi2SetReal of inputs and fmi2GetReal of inputs/outputs then copy to/from that
+ * memory without any Python call (nor the GIL); fmi2DoStep is one Python call,
+ * _ftcfmu_step(t, h) (the step, then the refreshed outputs).  The flag (0 fresh,
+ * 1 inputs set, 2 all stale) tells a read whether it needs one _ftcfmu_refresh
+ * call first: a feedthrough output after an input was set, any output after any
+ * other call into the slave (parameters, state, lifecycle, a failed step).  Other
+ * value batches and other slaves use pythonfmu's protocol (set_real, get_real,
+ * do_step), one Python call per FMI call.
+ *
  * Python start-up and shut-down
  * -----------------------------
  * - The library has no link-time dependency on libpython: every C-API function
@@ -959,7 +973,10 @@ static fmi2Status do_step(Comp *c, double t, double h)
     PyObject *r = a && b ? py.PyObject_CallFunctionObjArgs(c->m_do_step, a, b, NULL) : NULL;
     if (a) py.Py_DecRef(a);
     if (b) py.Py_DecRef(b);
-    if (!r) return py_fail(c, "do_step");
+    if (!r) {
+        mark_stale(c); /* a step that raised may have changed part of the state */
+        return py_fail(c, "do_step");
+    }
     int ok = py.PyObject_IsTrue(r);
     py.Py_DecRef(r);
     drain_log(c);
@@ -968,6 +985,7 @@ static fmi2Status do_step(Comp *c, double t, double h)
         return fmi2OK;
     }
     if (ok < 0) py.PyErr_Clear();
+    mark_stale(c);
     c->last_successful_time = t;
     c->terminated = 1; /* pythonfmu: do_step returning False asks the master to stop */
     return fmi2Discard;
