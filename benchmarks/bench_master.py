@@ -11,9 +11,11 @@ run (target <= 50 us), and the CSV formatting per row (ours vs ``np.savetxt``).
 ``--progress`` prints the cost of the progress display (:mod:`ftcfmu.orchestration.progress`,
 shown from the first update: delay 0) as the thread CPU time per step of a run with a tqdm bar
 and with the 10 % lines against none, rotated order, best of ``--repeat`` (target < 2 %).
+``--cpu`` adds the loop's time per step on this thread's CPU clock (steadier on a
+shared, loaded machine: the difference between the run and a 10-step run).
 
     python benchmarks/bench_master.py --system SYSTEM.toml [--algorithm jacobi] [--repeat 5] [--cli] [--memory]
-                                      [--progress]
+                                      [--progress] [--cpu]
 """
 from __future__ import annotations
 
@@ -48,6 +50,7 @@ def main(argv=None) -> int:
     ap.add_argument("--memory", action="store_true", help="also the CLI's max RSS at stop 10 and 1000")
     ap.add_argument("--progress", action="store_true",
                     help="also the cost of the progress display (tqdm bar, 10 %% lines) per step")
+    ap.add_argument("--cpu", action="store_true", help="also the loop per step on the thread CPU clock")
     ap.add_argument("--core", action="store_true",
                     help="also time the paper scenario in-process on the core library (no FMI)")
     args = ap.parse_args(argv)
@@ -68,6 +71,8 @@ def main(argv=None) -> int:
     print(f"master wall / step      : {wall * 1e6:9.2f} us")
     print(f"FMU calls / step        : {fmu * 1e6:9.2f} us")
     print(f"master overhead / step  : {over * 1e6:9.2f} us  ({100 * over / fmu:.1f} % of FMU time, target < 25 %)")
+    if args.cpu:
+        _cpu_split(m, args.repeat)
     if not args.no_libcosim:
         with tempfile.TemporaryDirectory() as d:
             ssp = export_ssp(m.system, Path(d) / "bench.ssp")
@@ -102,6 +107,22 @@ def main(argv=None) -> int:
         print(f"core loop, no FMI / step: {core * 1e6:9.2f} us  (paper scenario; our master is "
               f"{wall / core:.2f} x that)")
     return 0
+
+
+def _cpu_split(m: Master, repeat: int) -> None:
+    """The loop's thread CPU time per step: the run minus a 10-step run (no per-call clock: a
+    thread-CPU clock read costs ~2 us here, more than the calls it would time)."""
+    exp = m.system.experiment
+    short = Master(m.system.with_experiment(stop=exp.start + 10 * exp.step))
+    loops = []
+    for _ in range(repeat):
+        t = time.thread_time()
+        m.run()
+        full = time.thread_time() - t
+        t = time.thread_time()
+        short.run()
+        loops.append((full - (time.thread_time() - t)) / (exp.n_steps - 10))
+    print(f"master / step, CPU clock: {min(loops) * 1e6:9.2f} us  (thread CPU time, best of {repeat})")
 
 
 def _cli(system: str, stop: float, out: Path) -> tuple[float, int]:
