@@ -19,7 +19,7 @@ import numpy as np
 
 from .diagnosis import Diagnoser, DiagnoserConfig
 from . import paper
-from .lti import vtol_system
+from .lti import LTISystem, vtol_system
 from .pim import PAPER_E, Accommodator, ActivationConfig, PimDesign, paper_reference_model
 from .plant import ActuatorFault, DiscretePlant, PlantConfig, paper_disturbance, paper_fault
 
@@ -95,19 +95,21 @@ def paper_closed_loop(stop: float = paper.STOP, *, h: float = paper.H, actuator:
                       magnitude: float = paper.FAULT_MAGNITUDE, onset: float = paper.FAULT_ONSET, fault: bool = True, disturbance: bool = True, noise_std: float = 0.0,
                       seed: int = 0, activation: str | ActivationConfig = "settled",
                       diagnoser: DiagnoserConfig | None = None,
-                      faults: tuple[ActuatorFault, ...] | None = None) -> tuple[ClosedLoopResult, Diagnoser]:
+                      faults: tuple[ActuatorFault, ...] | None = None,
+                      plant_system: LTISystem | None = None) -> tuple[ClosedLoopResult, Diagnoser]:
     """The paper's scenario (section 4) in-process: VTOL, eq. (28) gains, eq. (29) disturbance, eq. (30) fault.
 
     ``actuator`` is 0-based; ``faults`` (e.g. sequential faults on both
     actuators) replaces the single fault of ``actuator, magnitude, onset``;
     ``diagnoser`` defaults to ``DiagnoserConfig(h=h)``.  Returns the result and
-    the diagnoser (for its designs).
+    the diagnoser (for its designs).  ``plant_system`` (default: the model)
+    is the true plant, e.g. a mismatched one; the diagnoser and the gains use the model.
     """
     s = vtol_system()
     if faults is None:
         faults = (paper_fault(magnitude, onset, actuator),)
     act = activation if isinstance(activation, ActivationConfig) else ActivationConfig(test=activation)
-    plant = DiscretePlant(PlantConfig(s, faults=tuple(faults) if fault else (),
+    plant = DiscretePlant(PlantConfig(plant_system or s, faults=tuple(faults) if fault else (),
                                       disturbance=paper_disturbance() if disturbance else None,
                                       noise_std=noise_std, seed=seed))
     diag = Diagnoser(s, diagnoser or DiagnoserConfig(h=h))

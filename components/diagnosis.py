@@ -40,6 +40,7 @@ import numpy as np
 
 from .layout import Layout
 from .lti import LTISystem, ModelError, zoh
+from .robust import MismatchBound
 from .uio import UIODesign, design_bank, design_full_uio
 
 __all__ = ["DiagnoserConfig", "Diagnoser", "DiagnosisOutputs", "ESTIMATORS", "ESTIMATOR_CODES",
@@ -106,6 +107,12 @@ class DiagnoserConfig:
     gamma_max : clip of gamma-hat (< 1).
     gamma_batch : batch length (s) of the batch-means standard error of gamma-hat
         (``gamma_std``); longer than the correlation time of the fault-estimate noise.
+    model_uncertainty_A, model_uncertainty_B : relative elementwise bounds ``rho``
+        on the plant's ``A`` and ``B`` (``|dA| <= rho_A |A|``); > 0 adds the
+        adaptive mismatch bound of :mod:`~.robust` to ``threshold``; 0 (default)
+        = the exact-model thresholds, bit-identical.
+    noise_bound : elementwise bound on the measurement noise used in that bound
+        (one for all outputs or one per output).
     """
 
     h: float = 1e-3
@@ -121,6 +128,14 @@ class DiagnoserConfig:
     gamma_max: float = 0.99
     disturbance_order: int = 1
     gamma_batch: float = 0.02
+    model_uncertainty_A: float = 0.0
+    model_uncertainty_B: float = 0.0
+    noise_bound: tuple[float, ...] | float = 0.0
+
+    @property
+    def robust(self) -> bool:
+        """True when a model uncertainty is stated (the adaptive threshold runs)."""
+        return self.model_uncertainty_A > 0 or self.model_uncertainty_B > 0
 
     def __post_init__(self) -> None:
         checks = [
@@ -135,6 +150,12 @@ class DiagnoserConfig:
             (np.all(np.asarray(self.threshold, float) >= 0), f"threshold = {self.threshold} must be >= 0"),
             (self.disturbance_order in (0, 1), f"disturbance_order = {self.disturbance_order} must be 0 or 1"),
             (self.gamma_batch >= self.h, f"gamma_batch = {self.gamma_batch} must be >= h = {self.h}"),
+            (np.isfinite(self.model_uncertainty_A) and self.model_uncertainty_A >= 0,
+             f"model_uncertainty_A = {self.model_uncertainty_A} must be finite and >= 0"),
+            (np.isfinite(self.model_uncertainty_B) and self.model_uncertainty_B >= 0,
+             f"model_uncertainty_B = {self.model_uncertainty_B} must be finite and >= 0"),
+            (np.all(np.isfinite(np.asarray(self.noise_bound, float)) & (np.asarray(self.noise_bound, float) >= 0)),
+             f"noise_bound = {self.noise_bound} must be finite and >= 0"),
         ]
         for ok, msg in checks:
             if not ok:
@@ -201,6 +222,9 @@ class Diagnoser:
             self._G1 = (-U2 @ CN @ fc.F - Ab[r + s.l:, :r] + Ab[r + s.l:, r:] @ fc.U1 @ CN) / sc
             self._G2 = (-U2 @ CN @ fc.G - Ab[r + s.l:, r:] @ fc.U1) / sc
             self._alpha_f = np.exp(-c.h / c.tau) if c.method == "filtered" else 0.0
+        # the mismatch bound (None: exact model, the step is unchanged)
+        self.mismatch = (MismatchBound.design(s, self.bank, c.h, c.model_uncertainty_A, c.model_uncertainty_B,
+                                              c.noise_bound) if c.robust else None)
         self._make_layout()
         self._make_maps()
 
@@ -223,6 +247,9 @@ class Diagnoser:
                  ("gamma", p), ("gamma_hat", p), ("gamma_std", p)]
         if self.config.method in ("filtered", "ydot"):
             parts += [("w_c", self.full_c.order), ("y_f", s.m), ("w_f", self.full_c.order), ("u_f", p)]
+        if self.mismatch is not None:  # majorant filter, |x| and u of the previous sample, threshold in force
+            parts += [("rb_s", self.mismatch.order), ("rb_x", s.n), ("rb_u", p), ("rb_f", p * s.m),
+                      ("threshold_now", p)]
         self.layout = Layout(parts)
         self.state_size = self.layout.size
 
@@ -329,6 +356,8 @@ class Diagnoser:
         z[self.step_cols.u] = u
         st = state.copy()
         st[lin] = self.step_map @ z  # observers, memory, residuals, xhat, discrete fhat
+        if self.mismatch is not None:
+            self._mismatch_threshold(st, y, u)
         self._latch_alarms(st, t)
         if self.config.method == "discrete":
             fhat, u_ref, instrument = self._discrete_fault(st, state)
@@ -342,6 +371,28 @@ class Diagnoser:
             st[L.gamma_std] = np.where(st[L.alarm] > 0, st[L.gamma_std], GAMMA_STD_UNKNOWN)
         st[L.k] += 1.0
         return st
+
+    def _mismatch_threshold(self, st: np.ndarray, y: np.ndarray, u: np.ndarray) -> None:
+        """Threshold in force at t_k: ``threshold + ||beta_f,k||`` (:mod:`~.robust`, the mismatch bound).
+
+        ``beta_k`` bounds the residual that any plant within the stated
+        uncertainty produces from the samples before ``t_k``; it is low-passed
+        like the residual (a positive filter keeps the bound).
+        """
+        L, mb = self.layout, self.mismatch
+        x_now = mb.state_abs(y)
+        if st[L.k] > 0:  # the step [t_{k-1}, t_k) has happened
+            st[L.rb_s] = mb.step(st[L.rb_s], st[L.rb_x], x_now, st[L.rb_u])
+        st[L.rb_x], st[L.rb_u] = x_now, u
+        beta = mb.residual_bound(st[L.rb_s])
+        a = self._alpha_r
+        bf = st[L.rb_f]
+        bf[:] = a * bf + (1.0 - a) * beta if a else beta
+        st[L.threshold_now] = self.threshold + np.sqrt(self._block_sum @ (bf * bf))
+
+    def threshold_now(self, st: np.ndarray) -> np.ndarray:
+        """Threshold of each bank observer at the last step: the fixed one, plus the mismatch bound if stated."""
+        return st[self.layout.threshold_now].copy() if self.mismatch is not None else self.threshold.copy()
 
     def _latch_alarms(self, st: np.ndarray, t: float) -> None:
         """Low-pass, norm, threshold, hold time; latch new alarms and restart their gamma windows.
@@ -360,7 +411,8 @@ class Diagnoser:
         nf = np.sqrt(self._block_sum @ (rf * rf)).tolist()
         above, alarm = st[L.above].tolist(), st[L.alarm].tolist()
         newly = []
-        for i, thr in enumerate(self._thresholds):
+        thresholds = self._thresholds if self.mismatch is None else st[L.threshold_now].tolist()
+        for i, thr in enumerate(thresholds):
             above[i] = above[i] + 1.0 if nf[i] > thr else 0.0
             if not alarm[i] and above[i] > self._hold_steps:
                 alarm[i] = 1.0
