@@ -24,6 +24,7 @@ import numpy as np
 from ftcfmu.components import paper
 from ftcfmu.components.diagnosis import GAMMA_STD_UNKNOWN, ESTIMATOR_CODES, SAMPLED_ESTIMATORS, Diagnoser, DiagnoserConfig
 from ftcfmu.components.lti import LTISystem, ModelError
+from ftcfmu.components.robust import uncertainty_bounds
 from ftcfmu.components.uio import UIOExistenceError, default_poles
 from ftcfmu.fmus.fmi_support import FtcSlave, integer, real, real_element, real_matrix, real_vector
 
@@ -73,6 +74,10 @@ class UioBank(FtcSlave):
         self.gamma_hat = np.zeros(P)
         self.gamma_std = np.full(P, GAMMA_STD_UNKNOWN)
         self.gamma_batch = d.gamma_batch
+        self.model_uncertainty = 0.0
+        self.model_uncertainty_A = -1.0  # < 0: model_uncertainty
+        self.model_uncertainty_B = -1.0
+        self.noise_bound = np.zeros(M)
         self.dstate = None
         self.diag = None
 
@@ -111,6 +116,15 @@ class UioBank(FtcSlave):
         integer(self, "disturbance_order", causality="parameter",
                 description="0: bank decouples a disturbance held over each step; 1: also its first-order "
                             "variation inside a step")
+        real(self, "model_uncertainty", causality="parameter", unit="1",
+             description="relative elementwise bound rho on the plant's A and B (|dA| <= rho |A|): adds the "
+                         "adaptive mismatch bound to the threshold; 0 = exact model (docs/model_mismatch.md)")
+        real(self, "model_uncertainty_A", causality="parameter", unit="1",
+             description="bound on A alone (< 0: model_uncertainty)")
+        real(self, "model_uncertainty_B", causality="parameter", unit="1",
+             description="bound on B alone (< 0: model_uncertainty)")
+        real_vector(self, "noise_bound", "noise_bound", causality="parameter", unit=paper.OUTPUT_UNITS,
+                    description=[f"bound on the noise of y[{k + 1}] in the mismatch bound" for k in range(M)])
         real_vector(self, "y", "y", causality="input", unit=paper.OUTPUT_UNITS, description=Y_DESC)
         real_vector(self, "u", "u", causality="input",
                     description=[f"control of actuator {i + 1} applied over the coming step" for i in range(P)])
@@ -165,13 +179,17 @@ class UioBank(FtcSlave):
         except ModelError as exc:
             raise self.config_error(f"plant matrices A, B, C, D: {exc}") from None
         try:  # the core's config owns the rules on these parameters
+            rho_a, rho_b = uncertainty_bounds(float(self.model_uncertainty), float(self.model_uncertainty_A),
+                                              float(self.model_uncertainty_B))
             cfg = DiagnoserConfig(h=float(self.h), full_poles=tuple(float(p) for p in self.full_poles),
                                   threshold=tuple(float(v) for v in self.threshold),
                                   hold_time=float(self.hold_time), residual_tau=float(self.residual_tau),
                                   method=_CODES[code], tau=float(self.tau),
                                   tau_gamma=float(self.tau_gamma), u_min=float(self.u_min),
                                   gamma_max=float(self.gamma_max), gamma_batch=float(self.gamma_batch),
-                                  disturbance_order=int(self.disturbance_order))
+                                  disturbance_order=int(self.disturbance_order),
+                                  model_uncertainty_A=rho_a, model_uncertainty_B=rho_b,
+                                  noise_bound=tuple(float(v) for v in self.noise_bound))
         except ModelError as exc:
             raise self.config_error(f"diagnoser parameters: {exc}") from None
         order = system.n - (system.l * (1 + cfg.disturbance_order) + system.p - 1)

@@ -42,7 +42,7 @@ __all__ = ["Job", "fmu_payload", "prepare", "run_campaign", "run_job"]
 
 _SCENARIO_FIELDS = {"noise_std", "seed", "disturbance", "threshold", "activation", "estimator",
                     "disturbance_onset", "delta_th", "delta_settle", "window", "hold_time", "residual_tau",
-                    "tau_gamma", "calibration_factor", "onset", "ramp"}
+                    "tau_gamma", "calibration_factor", "onset", "ramp", "model_mismatch", "model_uncertainty"}
 
 
 @dataclass(frozen=True)

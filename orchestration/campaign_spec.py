@@ -55,7 +55,9 @@ PAPER_FACTORS = {"actuator": "actuator", "magnitude": float, "onset": float, "ra
                  "noise_std": float, "seed": int, "disturbance": bool, "threshold": float,
                  "activation": str, "estimator": str, "disturbance_onset": float, "delta_th": float,
                  "delta_settle": float, "window": float, "hold_time": float, "residual_tau": float,
-                 "tau_gamma": float, "calibration_factor": float}
+                 "tau_gamma": float, "calibration_factor": float,
+                 # model mismatch: the plant drawn per seed within the bound; the bank's stated bound
+                 "model_mismatch": float, "model_uncertainty": float}
 #: Paper factors that describe the fault: fault-free runs leave them empty.
 FAULT_FACTORS = ("actuator", "magnitude", "onset", "ramp")
 _SECTIONS = {"base": {"system", "stop", "step", "algorithm"},

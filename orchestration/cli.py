@@ -103,6 +103,9 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"residual low-pass time constant (s) (default {d.residual_tau}; {NOISY_DEFAULTS['residual_tau']} with noise)")
     c.add_argument("--tau-gamma", type=float,
                    help=f"gamma least-squares window time constant (s) (default {d.tau_gamma}; {NOISY_DEFAULTS['tau_gamma']} with noise)")
+    c.add_argument("--model-uncertainty", type=float, metavar="REL",
+                   help="relative elementwise bound on the plant's A and B the diagnosis must survive "
+                        "(adaptive threshold, docs/model_mismatch.md; default 0 = exact model)")
 
     b = sub.add_parser("build", help="build the project FMUs", description="Build the three FMUs.")
     b.add_argument("--out", default=None, help="output directory (default: fmus/)")
@@ -125,7 +128,8 @@ def _parser() -> argparse.ArgumentParser:
 #: ``run`` options that only the case study reads (dest names).
 CASE_OPTIONS = ("fmu_dir", "actuator", "magnitude", "onset", "ramp", "no_disturbance", "noise_std", "seed",
                 "estimator", "activation", "delta_th", "delta_settle", "window", "threshold", "threshold_mode",
-                "false_alarms_per_hour", "hold_time", "residual_tau", "tau_gamma", "tolerance", "confidence")
+                "false_alarms_per_hour", "hold_time", "residual_tau", "tau_gamma", "tolerance", "confidence",
+                "model_uncertainty")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -145,7 +149,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
     fields = ("noise_std", "seed", "stop", "step", "estimator", "activation", "delta_th",
               "delta_settle", "window", "hold_time", "residual_tau", "tau_gamma", "algorithm",
-              "false_alarms_per_hour", "tolerance", "confidence")
+              "false_alarms_per_hour", "tolerance", "confidence", "model_uncertainty")
     return Scenario(actuators=tuple(args.actuator or d.actuators), magnitude=tuple(args.magnitude or d.magnitude),
                     onset=per_actuator("onset"), ramp=per_actuator("ramp"),
                     disturbance=not args.no_disturbance, threshold=args.threshold,

@@ -44,6 +44,12 @@ MAX_SEED = 2**31 - 1 - CALIBRATION_SEED_OFFSET
 #: The settled activation test keeps window/h samples of gamma_hat: refuse a window that
 #: would need more (e.g. ``--step 1e-9`` with the default 50 ms window: 5e7 samples).
 MAX_WINDOW_SAMPLES = 100_000
+#: With noise and a stated model uncertainty, the mismatch bound takes |noise| <= this many std
+#: (docs/model_mismatch.md: per-sample probability 2e-9 of a larger one).
+MISMATCH_NOISE_SIGMAS = 6.0
+#: The plant of a mismatched scenario is drawn from the generator seeded with (seed, this tag):
+#: its own stream, independent of the noise's.
+PLANT_DRAW_TAG = 14
 
 
 class ScenarioError(ValueError):
@@ -81,6 +87,8 @@ class Scenario:
     tau_gamma: float = DiagnoserConfig.tau_gamma
     calibration_factor: float = CALIBRATION_FACTOR
     algorithm: str = "gauss-seidel"
+    model_uncertainty: float = 0.0  # stated relative bound on A and B (the bank's robust threshold)
+    model_mismatch: float = 0.0  # the plant drawn within this relative bound, per seed (:meth:`plant_matrices`)
 
     def validate(self) -> None:
         """Raise :class:`ScenarioError` with a one-line reason (names as the CLI options)."""
@@ -110,7 +118,8 @@ class Scenario:
                       noise_std=self.noise_std, disturbance_onset=self.disturbance_onset,
                       delta_th=self.delta_th, delta_settle=self.delta_settle, window=self.window,
                       hold_time=self.hold_time, residual_tau=self.residual_tau, tau_gamma=self.tau_gamma,
-                      calibration_factor=self.calibration_factor, tolerance=self.tolerance)
+                      calibration_factor=self.calibration_factor, tolerance=self.tolerance,
+                      model_uncertainty=self.model_uncertainty, model_mismatch=self.model_mismatch)
         if self.threshold is not None:
             finite["threshold"] = self.threshold
         for k, v in finite.items():
@@ -129,7 +138,8 @@ class Scenario:
             raise ScenarioError(f"activation {self.activation!r} must be one of {sorted(ACTIVATION_CODES)}")
         if not 0 < self.confidence < 1:
             raise ScenarioError(f"--confidence = {self.confidence} must be in (0, 1)")
-        for k in ("delta_th", "delta_settle", "window", "hold_time", "residual_tau", "tau_gamma", "tolerance"):
+        for k in ("delta_th", "delta_settle", "window", "hold_time", "residual_tau", "tau_gamma", "tolerance",
+                  "model_uncertainty", "model_mismatch"):
             if not (getattr(self, k) >= 0):
                 raise ScenarioError(f"{k} = {getattr(self, k)} must be >= 0")
         if self.threshold is not None and not (self.threshold >= 0):
@@ -154,6 +164,20 @@ class Scenario:
         if check and len(vals) == 1:
             return vals * len(self.actuators)
         return vals
+
+    def plant_matrices(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(A, B)`` of the true plant: drawn within ``model_mismatch`` for this seed (None: the model).
+
+        Elementwise uniform (:func:`~ftcfmu.components.robust.draw_plant`), from
+        the generator seeded with ``(seed, PLANT_DRAW_TAG)``: same seed, same plant.
+        """
+        if self.model_mismatch == 0:
+            return None
+        from ftcfmu.components.robust import draw_plant
+
+        rng = np.random.default_rng((int(self.seed), PLANT_DRAW_TAG))
+        s = draw_plant(paper.vtol_system(), self.model_mismatch, self.model_mismatch, rng)
+        return s.A, s.B
 
     @property
     def thresholds_by(self) -> str:
@@ -232,6 +256,14 @@ def scenario_system(sc: Scenario, variant: str, fmu_dir: str | Path = "fmus",
     uio = {"h": sc.step, **{f"threshold[{j + 1}]": float(thr[j]) for j in range(N_U)},
            "hold_time": sc.hold_time, "residual_tau": sc.residual_tau, "tau_gamma": sc.tau_gamma,
            "estimator": ESTIMATOR_CODES[sc.estimator]}
+    if sc.model_uncertainty > 0:  # else the bank's start values: the exact-model threshold, unchanged
+        uio["model_uncertainty"] = sc.model_uncertainty
+        uio.update({f"noise_bound[{i + 1}]": MISMATCH_NOISE_SIGMAS * sc.noise_std for i in range(N_Y)})
+    drawn = sc.plant_matrices()
+    if drawn is not None:
+        A, B = drawn
+        plant.update({f"A[{i + 1},{j + 1}]": float(A[i, j]) for i in range(N_X) for j in range(N_X)})
+        plant.update({f"B[{i + 1},{j + 1}]": float(B[i, j]) for i in range(N_X) for j in range(N_U)})
     ctrl = {"h": sc.step, "activation_test": ACTIVATION_CODES[act], "delta_th": sc.delta_th,
             "delta_settle": sc.delta_settle, "window": sc.window, "tolerance": sc.tolerance,
             "confidence": sc.confidence}
