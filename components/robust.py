@@ -29,8 +29,9 @@ mismatch bound add.
 
 The state in ``b_k`` is the measured one, ``x = C^+ y`` (so ``C`` must have
 full column rank), with ``|x - C^+ y| <= |C^+| noise_bound``; over the step
-``|x(t)| <= max(|x_k|, |x_{k+1}|)``, which neglects the intra-step curvature
-(a relative ``O(h^2 ||A||^2)`` term, about 1e-6 for the VTOL at h = 1 ms).
+``|x(t)| <= (1 + CURVATURE_MARGIN) max(|x_k|, |x_{k+1}|)``: the chord bounds
+``|x|`` up to the intra-step bulge ``h^2 |x''| / 8``, a relative ``O(h^2
+||A||^2)`` term (about 1e-6 for the VTOL at h = 1 ms) that the margin covers.
 """
 from __future__ import annotations
 
@@ -41,7 +42,10 @@ import numpy as np
 from .lti import LTISystem, ModelError, zoh
 from .uio import UIODesign
 
-__all__ = ["MismatchBound", "uncertainty_bounds", "draw_plant"]
+__all__ = ["MismatchBound", "uncertainty_bounds", "draw_plant", "CURVATURE_MARGIN"]
+
+#: Relative margin on the chord bound of |x| over a step (the intra-step bulge, module docstring).
+CURVATURE_MARGIN = 1e-3
 
 
 def uncertainty_bounds(rho: float, rho_A: float | None = None, rho_B: float | None = None) -> tuple[float, float]:
@@ -63,7 +67,7 @@ class MismatchBound:
     lam : (R,) moduli of the observer poles, R = sum of the bank orders.
     G : (R, n) ``|g_l| Gp`` rows (one per mode).
     Cm : (p m, R) ``|c_l|`` columns (observer i's modes in rows ``i m .. (i + 1) m``).
-    Ax : (n, n) ``rho_A |A|``; ``Bu`` : (n, p) ``rho_B |B|``; ``b0`` : (n,) ``rho_A |A| |C^+| noise_bound``.
+    Ax : (n, n) ``(1 + CURVATURE_MARGIN) rho_A |A|``; ``Bu`` : (n, p) ``rho_B |B|``; ``b0`` : (n,) ``rho_A |A| |C^+| noise_bound``.
     Cp : (n, m) ``C^+`` (the state from the measurement).
     """
 
@@ -111,7 +115,8 @@ class MismatchBound:
             Cm[i * s.m:(i + 1) * s.m, col:col + b.order] = np.abs(c)
             col += b.order
         Ax, Bu = rho_A * np.abs(s.A), rho_B * np.abs(s.B)
-        out = cls(np.concatenate(lam), np.vstack(G), Cm, Ax, Bu, Ax @ (np.abs(Cp) @ nb), Cp)
+        out = cls(np.concatenate(lam), np.vstack(G), Cm, (1.0 + CURVATURE_MARGIN) * Ax, Bu,
+                  Ax @ (np.abs(Cp) @ nb), Cp)
         for v in vars(out).values():
             v.setflags(write=False)
         return out

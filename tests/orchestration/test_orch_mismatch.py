@@ -1,0 +1,91 @@
+"""Model mismatch through the FMUs (real FMUs, real fmpy): the issue-14 plant, the stated uncertainty.
+
+The issue's plant: the paper's, fault-free, with A[1,1], A[2,2], A[3,3], A[3,4], A[2,4] scaled by 1.05
+(system-file parameters of the plant FMU; the bank and the controller keep the nominal model).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ftcfmu.components.closed_loop import paper_closed_loop
+from ftcfmu.components.diagnosis import DiagnoserConfig
+from ftcfmu.components.lti import LTISystem, vtol_system
+from ftcfmu.orchestration.master import run
+from ftcfmu.orchestration.scenario import Scenario, scenario_system
+
+STOP = 3.0
+SCALED = ((1, 1), (2, 2), (3, 3), (3, 4), (2, 4))  # 1-based, as in the issue
+REC = ["plant.x[1]", "plant.x[2]", "plant.x[3]", "plant.x[4]", "uio.alarm[1]", "uio.alarm[2]", "uio.r_norm[1]",
+       "uio.r_norm[2]", "uio.gamma_hat[2]", "ctrl.mode", "ctrl.u[1]", "ctrl.u[2]"]
+
+
+def _scaled_plant(factor: float) -> dict[str, float]:
+    A = vtol_system().A
+    return {f"A[{i},{j}]": float(A[i - 1, j - 1] * factor) for i, j in SCALED}
+
+
+def _system(built_fmus, magnitude: float, uncertainty: float, factor: float = 1.05):
+    sc = Scenario(magnitude=(magnitude,), stop=STOP, model_uncertainty=uncertainty)
+    system = scenario_system(sc, "accommodated", built_fmus["VtolPlant"].parent)
+    return system.with_parameters({"plant": _scaled_plant(factor)}).with_record(REC)
+
+
+@pytest.fixture(scope="module")
+def healthy(built_fmus):
+    return {rho: run(_system(built_fmus, 0.0, rho)) for rho in (0.0, 0.05)}
+
+
+def test_issue_reproduced_without_the_stated_uncertainty(healthy):
+    r = healthy[0.0]
+    assert r["uio.alarm[1]"][-1] == 1 and r["uio.alarm[2]"][-1] == 1
+    assert r["ctrl.mode"][-1] == 1  # a healthy plant reconfigured (the issue's finding)
+
+
+def test_stated_uncertainty_no_alarm_no_reconfiguration(healthy):
+    r = healthy[0.05]
+    assert np.all(r["uio.alarm[1]"] == 0) and np.all(r["uio.alarm[2]"] == 0)
+    assert np.all(r["ctrl.mode"] == 0)
+
+
+def test_fmu_loop_matches_the_core_loop_on_the_mismatched_plant(built_fmus, healthy):
+    """The same mismatched plant in-process (core loop, exact ZOH of the scaled A): same trajectories."""
+    s = vtol_system()
+    A = s.A.copy()
+    for i, j in SCALED:
+        A[i - 1, j - 1] *= 1.05
+    res = paper_closed_loop(STOP, magnitude=0.0, plant_system=LTISystem(A, s.B, s.C, s.D),
+                            diagnoser=DiagnoserConfig(model_uncertainty_A=0.05, model_uncertainty_B=0.05))[0]
+    r = healthy[0.05]
+    for k in range(4):
+        np.testing.assert_allclose(r[f"plant.x[{k + 1}]"], res.x[:, k], rtol=0, atol=1e-9)
+    # r_norm is a do_step output: the FMU's row k holds the norm evaluated at t_(k-1)
+    np.testing.assert_allclose(r["uio.r_norm[2]"][1:], res.norms[:-1, 1], rtol=0, atol=1e-9)
+
+
+def test_the_paper_fault_is_still_detected_isolated_and_accommodated(built_fmus):
+    r = run(_system(built_fmus, 0.7, 0.05))
+    t = r["time"]
+    first = t[np.argmax(r["uio.alarm[2]"] > 0)]
+    assert 2.0 <= first <= 2.05 and np.all(r["uio.alarm[1]"] == 0)
+    assert r["ctrl.mode"][-1] == 1 and abs(r["uio.gamma_hat[2]"][-1] - 0.7) / 0.7 < 0.05
+
+
+def test_zero_uncertainty_is_bit_identical_to_the_default_system(built_fmus):
+    sc = Scenario(stop=STOP)
+    base = scenario_system(sc, "accommodated", built_fmus["VtolPlant"].parent).with_record(REC)
+    zero = base.with_parameters({"uio": {"model_uncertainty": 0.0, "model_uncertainty_A": 0.0,
+                                         "model_uncertainty_B": 0.0}})
+    a, b = run(base), run(zero)
+    for v in REC:
+        assert np.array_equal(a[v], b[v]), v
+    assert a["ctrl.mode"][-1] == 1  # the paper scenario really ran
+
+
+def test_bad_uncertainty_is_a_one_line_error(built_fmus, tmp_path, capsys):
+    from ftcfmu.orchestration.cli import main
+
+    assert main(["run", "--model-uncertainty", "-0.1", "--out", str(tmp_path),
+                 "--fmu-dir", str(built_fmus["VtolPlant"].parent)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "model_uncertainty" in err and "Traceback" not in err
