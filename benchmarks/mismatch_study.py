@@ -46,14 +46,16 @@ def plant(rho: float, k: int, seed: int):
 
 
 def setup(rho: float, noise: float):
-    """(diagnoser config, activation) of ``ftcfmu run --model-uncertainty rho [--noise-std noise]``."""
+    """(diagnoser config, activation) of ``ftcfmu run --model-uncertainty rho [--noise-std noise]``
+    (the confirmed activation gate with a stated uncertainty)."""
     if noise == 0:
-        return DiagnoserConfig(h=H, model_uncertainty_A=rho, model_uncertainty_B=rho), ActivationConfig()
+        return (DiagnoserConfig(h=H, model_uncertainty_A=rho, model_uncertainty_B=rho),
+                ActivationConfig(confirmed=rho > 0))
     n = NOISY_DEFAULTS
     thr = design_thresholds(Diagnoser(NOMINAL, DiagnoserConfig(h=H, residual_tau=n["residual_tau"])), noise)
     cfg = DiagnoserConfig(h=H, threshold=tuple(thr), residual_tau=n["residual_tau"], tau_gamma=n["tau_gamma"],
                           model_uncertainty_A=rho, model_uncertainty_B=rho, noise_bound=MISMATCH_NOISE_SIGMAS * noise)
-    return cfg, ActivationConfig(test=n["activation"], delta_settle=n["delta_settle"])
+    return cfg, ActivationConfig(test=n["activation"], delta_settle=n["delta_settle"], confirmed=rho > 0)
 
 
 def targets(a, noise: float) -> None:

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import paper
+from .diagnosis import GAMMA_STD_UNKNOWN
 from .layout import Layout
 from .lti import LTISystem, ModelError, as_matrix
 
@@ -175,6 +176,15 @@ class ActivationConfig:
         gamma_hat`` with ``z`` the two-sided normal quantile of ``confidence``
         and ``gamma_std`` the estimator's own standard error (batch means,
         :class:`~.diagnosis.Diagnoser`), and ``gamma_hat >= gamma_min``.
+
+    ``confirmed`` (off by default; on with a stated model uncertainty) gates
+    every test but 'oracle' and 'never': actuator i is accommodated only after
+    an isolated, confirmed fault -- every other alarmed actuator is already
+    accommodated (so a simultaneous alarm of several observers, a sensor fault
+    or a plant outside the stated bound, reconfigures nothing, while
+    sequential faults are still accommodated each in turn) and ``gamma_hat``
+    is significant against its own standard error, ``gamma_hat > z
+    gamma_std`` with ``gamma_std`` known (``z`` from ``confidence``).
     """
 
     test: str = "settled"
@@ -184,6 +194,7 @@ class ActivationConfig:
     gamma_min: float = 0.01
     tolerance: float = 0.05
     confidence: float = 0.99
+    confirmed: bool = False
 
     def __post_init__(self) -> None:
         if not (0 < self.confidence < 1):
@@ -276,11 +287,22 @@ class Activation:
             if gamma_true is None:
                 raise ModelError("the oracle activation test needs the true gamma")
             fire = iso & (np.abs(np.asarray(gamma_true, float) - g) <= c.delta_th)
+        if c.confirmed and c.test != "oracle" and fire.any():
+            fire &= self._confirmed(iso, act, g, gamma_std)
         if fire.any():
             act[fire] = 1.0
             st[L.t_act_i][fire] = t
             if not st[L.active]:
                 st[L.active], st[L.t_act] = 1.0, t
+
+
+    def _confirmed(self, iso: np.ndarray, act: np.ndarray, g: np.ndarray, gamma_std) -> np.ndarray:
+        """Isolated and confirmed (see :class:`ActivationConfig` ``confirmed``), per actuator."""
+        alone = ~np.any(iso & ~np.eye(self.p, dtype=bool), axis=1)  # no other unaccommodated alarm
+        if gamma_std is None:
+            raise ModelError("the confirmed activation gate needs gamma_std")
+        std = np.asarray(gamma_std, float)
+        return alone & (std < GAMMA_STD_UNKNOWN) & (g > self.z * std)
 
 
 @dataclass

@@ -15,7 +15,7 @@ from ftcfmu.components import paper
 from ftcfmu.components.lti import LTISystem, ModelError
 from ftcfmu.components.pim import (ACTIVATION_CODES, ACTIVATION_TESTS, Accommodator, ActivationConfig, PimDesign,
                                    ReferenceModel, paper_reference_model)
-from ftcfmu.fmus.fmi_support import FtcSlave, integer, real, real_element, real_matrix, real_vector
+from ftcfmu.fmus.fmi_support import FtcSlave, boolean, integer, real, real_element, real_matrix, real_vector
 
 _VTOL = paper.vtol_system()
 N, P = _VTOL.n, _VTOL.p
@@ -46,6 +46,7 @@ class PimController(FtcSlave):
         self.M = self.A - self.B @ self.Kn
         self.N = self.B.copy()
         self.activation_test = ACTIVATION_CODES[_DEFAULT.test]
+        self.confirmed = _DEFAULT.confirmed
         self.delta_th = _DEFAULT.delta_th
         self.delta_settle = _DEFAULT.delta_settle
         self.window = _DEFAULT.window
@@ -89,6 +90,9 @@ class PimController(FtcSlave):
              description="confident test: relative tolerance on gamma_hat")
         real(self, "confidence", causality="parameter", unit="1",
              description="confident test: probability that gamma is within the tolerance, in (0, 1)")
+        boolean(self, "confirmed", causality="parameter",
+                description="activate only after an isolated, confirmed fault: no other unaccommodated "
+                            "alarm and gamma_hat > z gamma_std (docs/model_mismatch.md)")
         real(self, "h", causality="parameter", unit="s",
              description="sampling period (the activation window counts samples of h); every "
                          "communication step must equal it")
@@ -149,7 +153,7 @@ class PimController(FtcSlave):
             act = ActivationConfig(test=ACTIVATION_TESTS[code], delta_th=float(self.delta_th),
                                    delta_settle=float(self.delta_settle), window=float(self.window),
                                    gamma_min=float(self.gamma_min), tolerance=float(self.tolerance),
-                                   confidence=float(self.confidence))
+                                   confidence=float(self.confidence), confirmed=bool(self.confirmed))
             self.ctrl = Accommodator(design, act, float(self.h))
         except ModelError as exc:
             raise self.config_error(f"controller parameters: {exc}") from None

@@ -256,16 +256,17 @@ def scenario_system(sc: Scenario, variant: str, fmu_dir: str | Path = "fmus",
     uio = {"h": sc.step, **{f"threshold[{j + 1}]": float(thr[j]) for j in range(N_U)},
            "hold_time": sc.hold_time, "residual_tau": sc.residual_tau, "tau_gamma": sc.tau_gamma,
            "estimator": ESTIMATOR_CODES[sc.estimator]}
+    ctrl = {"h": sc.step, "activation_test": ACTIVATION_CODES[act], "delta_th": sc.delta_th,
+            "delta_settle": sc.delta_settle, "window": sc.window, "tolerance": sc.tolerance,
+            "confidence": sc.confidence}
     if sc.model_uncertainty > 0:  # else the bank's start values: the exact-model threshold, unchanged
         uio["model_uncertainty"] = sc.model_uncertainty
         uio.update({f"noise_bound[{i + 1}]": MISMATCH_NOISE_SIGMAS * sc.noise_std for i in range(N_Y)})
+        ctrl["confirmed"] = True  # reconfigure only after an isolated, confirmed fault
     drawn = sc.plant_matrices()
     if drawn is not None:
         A, B = drawn
         plant.update({f"A[{i + 1},{j + 1}]": float(A[i, j]) for i in range(N_X) for j in range(N_X)})
         plant.update({f"B[{i + 1},{j + 1}]": float(B[i, j]) for i in range(N_X) for j in range(N_U)})
-    ctrl = {"h": sc.step, "activation_test": ACTIVATION_CODES[act], "delta_th": sc.delta_th,
-            "delta_settle": sc.delta_settle, "window": sc.window, "tolerance": sc.tolerance,
-            "confidence": sc.confidence}
     system = default_system(fmu_dir).with_parameters({"plant": plant, "uio": uio, "ctrl": ctrl})
     return system.with_experiment(start=sc.start, stop=sc.stop, step=sc.step, algorithm=sc.algorithm)

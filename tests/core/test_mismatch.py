@@ -19,7 +19,7 @@ from scipy.optimize import minimize
 
 from ftcfmu.components import paper
 from ftcfmu.components.closed_loop import paper_closed_loop
-from ftcfmu.components.diagnosis import Diagnoser, DiagnoserConfig
+from ftcfmu.components.diagnosis import MIN_BATCHES, Diagnoser, DiagnoserConfig
 from ftcfmu.components.lti import LTISystem, ModelError, vtol_system, zoh
 from ftcfmu.components.pim import PAPER_E, Accommodator, ActivationConfig, PimDesign, paper_reference_model
 from ftcfmu.components.plant import DiscretePlant, PlantConfig, paper_disturbance
@@ -217,3 +217,35 @@ def test_bad_uncertainty_and_unmeasured_state_are_refused():
     s = LTISystem(NOM.A, NOM.B, NOM.C[:3], NOM.D)  # 3 outputs: x not known from y
     with pytest.raises(ModelError, match=r"rank\(C\) = 3 < n = 4"):
         MismatchBound.design(s, Diagnoser(NOM).bank, H, 0.05, 0.05)
+
+
+# ------------------------------------------------------------------ the confirmed activation gate
+def _issue_plant() -> LTISystem:
+    A = NOM.A.copy()
+    for i, j in ((0, 0), (1, 1), (2, 2), (2, 3), (1, 3)):
+        A[i, j] *= 1.05
+    return LTISystem(A, NOM.B, NOM.C, NOM.D)
+
+
+def test_confirmed_gate_refuses_a_several_observer_alarm():
+    """A plant outside the stated bound (none stated): both observers alarm; only the gate prevents a reconfiguration."""
+    free = dict(fault=False, plant_system=_issue_plant())
+    loose = paper_closed_loop(**free)[0]
+    gated = paper_closed_loop(**free, activation=ActivationConfig(confirmed=True))[0]
+    assert np.all(loose.alarms[-2] == 1) and loose.mode[-1] == 1
+    assert np.all(gated.alarms[-2] == 1) and np.all(gated.mode == 0)
+
+
+def test_confirmed_gate_keeps_sequential_faults_and_waits_for_a_significant_gamma():
+    from ftcfmu.components.plant import ActuatorFault
+
+    faults = (ActuatorFault(0, 0.4, 2.0), ActuatorFault(1, 0.7, 3.0))
+    plain, _ = paper_closed_loop(faults=faults)
+    gated, diag = paper_closed_loop(faults=faults, activation=ActivationConfig(confirmed=True))
+    assert np.all(np.isfinite(gated.activation_times))  # each accommodated in turn
+    # not before gamma_std is known (MIN_BATCHES batches of gamma_batch after each alarm)
+    wait = MIN_BATCHES * diag.config.gamma_batch
+    assert np.all(gated.activation_times >= gated.alarm_times + wait - 1e-9)
+    assert np.all(gated.activation_times >= plain.activation_times)
+    for i, g in enumerate((0.4, 0.7)):
+        assert abs(gated.gamma_hat[-1, i] - g) < 0.01 * g

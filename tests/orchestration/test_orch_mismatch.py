@@ -89,3 +89,39 @@ def test_bad_uncertainty_is_a_one_line_error(built_fmus, tmp_path, capsys):
                  "--fmu-dir", str(built_fmus["VtolPlant"].parent)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "model_uncertainty" in err and "Traceback" not in err
+
+
+# ------------------------------------------------------------------ campaign factor
+def test_campaign_factor_draws_one_plant_per_seed_within_the_bound(tmp_path):
+    import tomllib
+
+    from ftcfmu.orchestration.campaign_run import prepare
+    from ftcfmu.orchestration.campaign_spec import parse_spec
+
+    text = "[base]\nstop = 3.0\n[factors]\nmodel_mismatch = [0.05]\nmodel_uncertainty = [0.05]\nseed = {seeds = 3}\n"
+    spec = parse_spec(tomllib.loads(text), "t.toml")
+    scenarios, refs, plan = prepare(spec)
+    A0, B0 = vtol_system().A, vtol_system().B
+    drawn = {}
+    for s in scenarios:
+        sc = plan[s.id][0]
+        assert sc.model_mismatch == 0.05 and sc.model_uncertainty == 0.05
+        p = scenario_system(sc, "accommodated", tmp_path).component("plant").parameters
+        A = np.array([[p[f"A[{i},{j}]"] for j in range(1, 5)] for i in range(1, 5)])
+        B = np.array([[p[f"B[{i},{j}]"] for j in range(1, 3)] for i in range(1, 5)])
+        assert np.all(np.abs(A - A0) <= 0.05 * np.abs(A0)) and np.all(np.abs(B - B0) <= 0.05 * np.abs(B0))
+        assert scenario_system(sc, "disturbed", tmp_path).component("plant").parameters["A[1,1]"] == A[0, 0]
+        drawn.setdefault(sc.seed, A)
+        assert np.array_equal(drawn[sc.seed], A)  # the same seed, the same plant (faulty run and reference)
+    assert len(drawn) == 3 and not np.array_equal(drawn[0], drawn[1])
+    u = scenario_system(plan[scenarios[0].id][0], "accommodated", tmp_path).component("uio").parameters
+    assert u["model_uncertainty"] == 0.05
+
+
+def test_campaign_factor_negative_level_names_the_key():
+    import tomllib
+
+    from ftcfmu.orchestration.campaign_spec import CampaignSpecError, parse_spec
+
+    with pytest.raises(CampaignSpecError, match="factors.model_mismatch"):
+        parse_spec(tomllib.loads("[factors]\nmodel_mismatch = [-0.01]\n"), "t.toml")
