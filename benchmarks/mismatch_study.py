@@ -108,29 +108,44 @@ def detected(rho: float, P, magnitude: float, window: float) -> bool:
 
 
 def smallest_detected(a, rho: float) -> tuple[float, int]:
-    """Bisection (log scale) of the smallest loss detected on every plant; the failing plant is tried first."""
+    """Smallest loss detected on every plant: bisection (log scale) on the hardest plants found so far.
+
+    Each candidate from the bisection on the hardest plants is checked on all
+    plants; a plant that misses it joins the hardest (and the candidate becomes
+    a lower end), so the answer is verified on every plant at a fraction of
+    the runs of a bisection over all of them.
+    """
     plants = [plant(rho, k, a.seed) for k in range(a.plants)]
-    order = list(range(len(plants)))
     runs = 0
 
-    def all_detect(g: float) -> bool:
+    def misses(g: float, which) -> int | None:
         nonlocal runs
-        for i, k in enumerate(order):
+        for k in which:
             runs += 1
             if not detected(rho, plants[k], g, a.detect_window):
-                order.insert(0, order.pop(i))
-                return False
-        return True
+                return k
+        return None
 
-    lo, hi = 1e-4, 0.95
-    if not all_detect(hi):
+    lo, hi, hardest = 1e-6, 0.95, [0]
+    if misses(hi, range(len(plants))) is not None:
         return float("nan"), runs
-    for _ in range(a.bisections):
-        mid = float(np.sqrt(lo * hi))
-        if all_detect(mid):
-            hi = mid
+    while hi / lo > a.ratio:
+        c_lo, c_hi = lo, hi  # bisection on the hardest plants, inside [lo, hi]
+        while c_hi / c_lo > a.ratio:
+            mid = float(np.sqrt(c_lo * c_hi))
+            if misses(mid, hardest) is None:
+                c_hi = mid
+            else:
+                c_lo = mid
+        if c_hi == hi:  # nothing below hi passes the hardest plants
+            lo = c_lo
+            continue
+        k = misses(c_hi, [j for j in range(len(plants)) if j not in hardest])
+        if k is None:
+            hi, lo = c_hi, c_lo
         else:
-            lo = mid
+            hardest.insert(0, k)
+            lo = c_hi
     return hi, runs
 
 
@@ -142,13 +157,13 @@ def main() -> None:
     ap.add_argument("--noise", type=float, nargs="*", default=[0.0, 1e-3])
     ap.add_argument("--levels", type=float, nargs="*", default=[0.0, 0.01, 0.02, 0.05, 0.1])
     ap.add_argument("--detect-window", type=float, default=0.5, help="detection window after the onset (s)")
-    ap.add_argument("--bisections", type=int, default=10)
+    ap.add_argument("--ratio", type=float, default=1.02, help="bisection stops at hi / lo below this")
     a = ap.parse_args()
     for noise in a.noise:
         targets(a, noise)
     if a.levels:
         print(f"\n## smallest loss on actuator 2 detected in {a.plants}/{a.plants} plants (noise-free, within "
-              f"{a.detect_window:g} s, bisection to a ratio {(0.95 / 1e-4) ** (0.5 ** a.bisections):.3f})")
+              f"{a.detect_window:g} s, bisection to a ratio {a.ratio:g})")
         print("| mismatch = stated uncertainty | smallest loss detected | runs |")
         print("|---|---|---|")
         for rho in a.levels:

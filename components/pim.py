@@ -288,15 +288,14 @@ class Activation:
                 raise ModelError("the oracle activation test needs the true gamma")
             fire = iso & (np.abs(np.asarray(gamma_true, float) - g) <= c.delta_th)
         if c.confirmed and c.test != "oracle" and fire.any():
-            fire &= self._confirmed(iso, act, g, gamma_std)
+            fire &= self._confirmed(iso, g, gamma_std)
         if fire.any():
             act[fire] = 1.0
             st[L.t_act_i][fire] = t
             if not st[L.active]:
                 st[L.active], st[L.t_act] = 1.0, t
 
-
-    def _confirmed(self, iso: np.ndarray, act: np.ndarray, g: np.ndarray, gamma_std) -> np.ndarray:
+    def _confirmed(self, iso: np.ndarray, g: np.ndarray, gamma_std) -> np.ndarray:
         """Isolated and confirmed (see :class:`ActivationConfig` ``confirmed``), per actuator."""
         alone = ~np.any(iso & ~np.eye(self.p, dtype=bool), axis=1)  # no other unaccommodated alarm
         if gamma_std is None:

@@ -125,3 +125,20 @@ def test_campaign_factor_negative_level_names_the_key():
 
     with pytest.raises(CampaignSpecError, match="factors.model_mismatch"):
         parse_spec(tomllib.loads("[factors]\nmodel_mismatch = [-0.01]\n"), "t.toml")
+
+
+def test_drawn_plant_fmu_loop_matches_the_core_loop(built_fmus):
+    """A campaign-style drawn plant (Scenario.model_mismatch) with the paper fault: FMUs == core loop."""
+    from ftcfmu.components.pim import ActivationConfig
+
+    sc = Scenario(stop=STOP, seed=3, model_mismatch=0.05, model_uncertainty=0.05)
+    r = run(scenario_system(sc, "accommodated", built_fmus["VtolPlant"].parent).with_record(REC))
+    A, B = sc.plant_matrices()
+    s = vtol_system()
+    res = paper_closed_loop(STOP, plant_system=LTISystem(A, B, s.C, s.D),
+                            diagnoser=DiagnoserConfig(model_uncertainty_A=0.05, model_uncertainty_B=0.05),
+                            activation=ActivationConfig(confirmed=True))[0]
+    for k in range(4):
+        np.testing.assert_allclose(r[f"plant.x[{k + 1}]"], res.x[:, k], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(r["ctrl.mode"], res.mode, rtol=0, atol=0)
+    assert r["ctrl.mode"][-1] == 1 and np.all(r["uio.alarm[1]"] == 0)
