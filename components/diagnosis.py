@@ -251,6 +251,8 @@ class Diagnoser:
             parts += [("rb_s", self.mismatch.order), ("rb_x", s.n), ("rb_u", p), ("rb_f", p * s.m),
                       ("threshold_now", p)]
         self.layout = Layout(parts)
+        if self.mismatch is not None:  # [|x_{k-1}|; |u_{k-1}|], adjacent: one product per step
+            self._rb_xu = self.layout.span("rb_x", "rb_u")
         self.state_size = self.layout.size
 
     def _make_maps(self) -> None:
@@ -380,14 +382,19 @@ class Diagnoser:
         like the residual (a positive filter keeps the bound).
         """
         L, mb = self.layout, self.mismatch
-        x_now = mb.state_abs(y)
+        x_now = np.abs(mb.Cp @ y)
+        xu = self._rb_xu
         if st[L.k] > 0:  # the step [t_{k-1}, t_k) has happened
-            st[L.rb_s] = mb.step(st[L.rb_s], st[L.rb_x], x_now, st[L.rb_u])
-        st[L.rb_x], st[L.rb_u] = x_now, u
-        beta = mb.residual_bound(st[L.rb_s])
-        a = self._alpha_r
+            st[L.rb_s] = mb.step(st[L.rb_s], st[xu], x_now)
+        st[L.rb_x] = x_now
+        st[L.rb_u] = np.abs(u)
         bf = st[L.rb_f]
-        bf[:] = a * bf + (1.0 - a) * beta if a else beta
+        a = self._alpha_r
+        if a:
+            bf *= a
+            bf += (1.0 - a) * (mb.Cm @ st[L.rb_s])
+        else:
+            bf[:] = mb.Cm @ st[L.rb_s]
         st[L.threshold_now] = self.threshold + np.sqrt(self._block_sum @ (bf * bf))
 
     def threshold_now(self, st: np.ndarray) -> np.ndarray:

@@ -69,6 +69,7 @@ class MismatchBound:
     Cm : (p m, R) ``|c_l|`` columns (observer i's modes in rows ``i m .. (i + 1) m``).
     Ax : (n, n) ``(1 + CURVATURE_MARGIN) rho_A |A|``; ``Bu`` : (n, p) ``rho_B |B|``; ``b0`` : (n,) ``rho_A |A| |C^+| noise_bound``.
     Cp : (n, m) ``C^+`` (the state from the measurement).
+    GAB, c0 : ``G [Ax, Bu]`` (R, n + p) and ``G b0`` (R,): the step's input map in one product.
     """
 
     lam: np.ndarray
@@ -78,6 +79,8 @@ class MismatchBound:
     Bu: np.ndarray
     b0: np.ndarray
     Cp: np.ndarray
+    GAB: np.ndarray
+    c0: np.ndarray
 
     @classmethod
     def design(cls, system: LTISystem, bank: tuple[UIODesign, ...], h: float, rho_A: float, rho_B: float,
@@ -114,9 +117,10 @@ class MismatchBound:
             G.append(np.abs(g) @ Gp)
             Cm[i * s.m:(i + 1) * s.m, col:col + b.order] = np.abs(c)
             col += b.order
-        Ax, Bu = rho_A * np.abs(s.A), rho_B * np.abs(s.B)
-        out = cls(np.concatenate(lam), np.vstack(G), Cm, (1.0 + CURVATURE_MARGIN) * Ax, Bu,
-                  Ax @ (np.abs(Cp) @ nb), Cp)
+        G = np.vstack(G)
+        Ax, Bu = (1.0 + CURVATURE_MARGIN) * rho_A * np.abs(s.A), rho_B * np.abs(s.B)
+        b0 = rho_A * np.abs(s.A) @ (np.abs(Cp) @ nb)
+        out = cls(np.concatenate(lam), G, Cm, Ax, Bu, b0, Cp, G @ np.hstack([Ax, Bu]), G @ b0)
         for v in vars(out).values():
             v.setflags(write=False)
         return out
@@ -126,18 +130,15 @@ class MismatchBound:
         """Number of filter states (sum of the bank orders)."""
         return self.lam.size
 
-    def step(self, s: np.ndarray, x_prev: np.ndarray, x_now: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """``s_k`` from ``s_{k-1}``, ``|x|`` at ``t_{k-1}`` and ``t_k`` and ``u_{k-1}`` (returns a new array)."""
-        b = self.Ax @ np.maximum(x_prev, x_now) + self.Bu @ np.abs(u_prev) + self.b0
-        return self.lam * s + self.G @ b
+    def step(self, s: np.ndarray, xu_prev: np.ndarray, x_now: np.ndarray) -> np.ndarray:
+        """``s_k`` from ``s_{k-1}``, ``xu_prev = [|x_{k-1}|; |u_{k-1}|]`` and ``|x_k|`` (new array).
 
-    def state_abs(self, y: np.ndarray) -> np.ndarray:
-        """``|C^+ y|`` (the noise margin is in :attr:`b0`)."""
-        return np.abs(self.Cp @ y)
-
-    def residual_bound(self, s: np.ndarray) -> np.ndarray:
-        """``beta_k``: elementwise bound of every bank residual vector, flat (p m,)."""
-        return self.Cm @ s
+        ``b_{k-1} = Ax max(|x_{k-1}|, |x_k|) + Bu |u_{k-1}| + b0`` enters as
+        one product, ``GAB [max(..); |u_{k-1}|] + c0``; ``xu_prev`` is overwritten.
+        """
+        n = x_now.size
+        np.maximum(xu_prev[:n], x_now, out=xu_prev[:n])
+        return self.lam * s + self.GAB @ xu_prev + self.c0
 
 
 def draw_plant(system: LTISystem, rho_A: float, rho_B: float, rng: np.random.Generator) -> LTISystem:
