@@ -22,6 +22,15 @@ Pipeline of :func:`build_fmu`
    libpython and site-packages for non-Python hosts.  Without a compiler, or
    with ``FTCFMU_WRAPPER=stock``, pythonfmu's stock binary stays.
 4. **Validate** with ``fmpy.validation.validate_fmu``; any problem fails.
+
+FMI 3.0 (``fmi_version="3"``, ``ftcfmu build --fmi-version 3``): the same slave
+scripts and ``fmi_support.py`` are vendored, with ``fmi_support.py``'s pythonfmu
+imports pointed at ``fmus/fmi3_support.py`` (the pythonfmu 0.7 slave API on
+pythonfmu3's ``Fmi3Slave``) and the slave class line naming ``Fmi3Slave`` (pythonfmu3
+finds the class by a regular expression on that line); pythonfmu3 builds, the
+modelDescription gets the same units and dependencies (FMI 3.0 form), and the
+binary is pythonfmu3's (``binaries/x86_64-linux``).  Default output folder:
+``fmus/fmi3/`` (same file names as the FMI 2.0 FMUs).
 """
 
 from __future__ import annotations
@@ -43,12 +52,14 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 __all__ = [
+    "FMI_VERSIONS",
     "FMU_SCRIPTS",
     "FmuBuildError",
     "UNITS",
     "build_all",
     "build_fmu",
     "compile_wrapper",
+    "default_fmu_dir",
     "is_stale",
     "python_runtime",
     "read_build_info",
@@ -61,6 +72,12 @@ REPO = Path(__file__).resolve().parents[1]
 FMUS_DIR = REPO / "fmus"
 CORE_DIR = REPO / "components"
 SUPPORT_FILE = FMUS_DIR / "fmi_support.py"
+#: The pythonfmu 0.7 API over pythonfmu3, vendored next to fmi_support.py in FMI 3.0 FMUs.
+SUPPORT3_FILE = FMUS_DIR / "fmi3_support.py"
+#: FMI versions ``build_fmu`` can produce.
+FMI_VERSIONS: tuple[str, ...] = ("2", "3")
+#: pythonfmu modules fmi_support.py imports; an FMI 3.0 build maps them to fmi3_support.
+_PYTHONFMU_MODULES = ("pythonfmu", "pythonfmu.enums", "pythonfmu.variables")
 #: Import names of the core and of the support module in the installed package.
 CORE_NAME = "ftcfmu.components"
 SUPPORT_PACKAGE = "ftcfmu.fmus"
@@ -74,6 +91,8 @@ FMU_SCRIPTS: tuple[str, ...] = (
 #: Name of the build-info file inside the FMU (under ``resources/``).
 BUILD_INFO = "ftcfmu_build.json"
 VENDOR_PREFIX = "ftcfmu_core_"
+#: FMI 3.0 FMUs vendor under another name: a 2.0 and a 3.0 FMU may share one interpreter.
+VENDOR_PREFIX3 = "ftcfmu_core3_"
 #: C source of the project's FMI 2.0 wrapper library (replaces pythonfmu's binary).
 WRAPPER_SOURCE = FMUS_DIR / "wrapper" / "ftcfmu_fmi2.c"
 #: Compiler flags of the wrapper; no libpython at link time (it is dlopen'ed, see the source).
@@ -124,25 +143,42 @@ def _hash_files(items: Iterable[tuple[str, Path]]) -> str:
     return h.hexdigest()
 
 
-def _core_items(core_dir: Path) -> list[tuple[str, Path]]:
+def _core_items(core_dir: Path, fmi_version: str = "2") -> list[tuple[str, Path]]:
     """The vendored sources, labelled, in a fixed order (the input of both hashes)."""
     items = [(f"core/{p.relative_to(core_dir).as_posix()}", p) for p in _core_files(Path(core_dir))]
-    return items + [("fmi_support.py", SUPPORT_FILE)]
+    items.append(("fmi_support.py", SUPPORT_FILE))
+    return items + [("fmi3:fmi3_support.py", SUPPORT3_FILE)] if fmi_version == "3" else items
 
 
-def _core_hash(core_dir: Path) -> str:
-    return _hash_files(_core_items(core_dir))
+def _core_hash(core_dir: Path, fmi_version: str = "2") -> str:
+    return _hash_files(_core_items(core_dir, fmi_version))
 
 
-def source_hash(script: Path, core_package: Path = CORE_DIR) -> str:
+def _check_version(fmi_version: str) -> str:
+    fmi_version = str(fmi_version)
+    if fmi_version not in FMI_VERSIONS:
+        raise FmuBuildError(f"FMI version {fmi_version!r}: expected one of {', '.join(FMI_VERSIONS)}")
+    return fmi_version
+
+
+def default_fmu_dir(fmi_version: str = "2") -> Path:
+    """Where ``ftcfmu build`` puts the FMUs of ``fmi_version``: ``fmus/``, or ``fmus/fmi3/`` for 3.0."""
+    return FMUS_DIR if _check_version(fmi_version) == "2" else FMUS_DIR / "fmi3"
+
+
+def source_hash(script: Path, core_package: Path = CORE_DIR, fmi_version: str = "2") -> str:
     """SHA-256 over everything that determines the FMU built from ``script``.
 
     Covers the vendored sources, the slave script, this build module, the
-    wrapper source and the requested wrapper (:func:`wrapper_mode`).
+    wrapper source and the requested wrapper (:func:`wrapper_mode`); for FMI 3.0
+    also ``fmi3_support.py`` (the FMI 2.0 hash is unchanged by it).
     """
     script = Path(script)
-    items = _core_items(core_package) + [("build.py", Path(__file__).resolve()), (f"script/{script.name}", script),
-                                         (f"wrapper:{wrapper_mode()}", WRAPPER_SOURCE)]
+    fmi_version = _check_version(fmi_version)
+    items = _core_items(core_package, fmi_version) + [("build.py", Path(__file__).resolve()),
+                                                      (f"script/{script.name}", script)]
+    if fmi_version == "2":  # the FMI 3.0 FMUs keep pythonfmu3's binary
+        items.append((f"wrapper:{wrapper_mode()}", WRAPPER_SOURCE))
     return _hash_files(items)
 
 
@@ -351,11 +387,61 @@ def rewrite_imports(source: str, *, core_name: str, vendored: str, filename: str
 # --------------------------------------------------------------------------- #
 # staging and pythonfmu build (child process)
 # --------------------------------------------------------------------------- #
-def _stage(script: Path, stage: Path, core_package: Path, core_name: str) -> tuple[Path, Path, str]:
+def _fmi3_imports(source: str, filename: str) -> str:
+    """``fmi_support.py`` with its pythonfmu imports taken from the vendored ``fmi3_support``."""
+    lines = source.splitlines(keepends=True)
+    offsets = [0]
+    for ln in lines:
+        offsets.append(offsets[-1] + len(ln))
+    edits = []
+    for node in ast.walk(ast.parse(source, filename=filename)):
+        names: list[str] = []
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [node.module]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        if not any(n.split(".")[0] == "pythonfmu" for n in names):
+            continue
+        if not isinstance(node, ast.ImportFrom) or node.module not in _PYTHONFMU_MODULES:
+            raise FmuBuildError(f"{filename}:{node.lineno}: import of {names[0]!r} has no FMI 3.0 "
+                                "counterpart in fmi3_support.py (add it there)")
+        edits.append((offsets[node.lineno - 1] + node.col_offset, offsets[node.end_lineno - 1] + node.end_col_offset,
+                      ast.unparse(ast.ImportFrom(module="fmi3_support", names=node.names, level=1))))
+    for start, end, text in sorted(edits, reverse=True):
+        source = source[:start] + text + source[end:]
+    return source
+
+
+def _fmi3_class_line(source: str, filename: str) -> str:
+    """Add ``Fmi3Slave`` to the slave class's bases (pythonfmu3 finds the class by that line).
+
+    ``FtcSlave`` already derives from ``Fmi3Slave`` in an FMI 3.0 FMU, so the MRO is
+    unchanged; the import goes just above the class.
+    """
+    tree = ast.parse(source, filename=filename)
+    classes = [n for n in tree.body if isinstance(n, ast.ClassDef)
+               and any(isinstance(b, ast.Name) and b.id == "FtcSlave" for b in n.bases)]
+    if len(classes) != 1:
+        raise FmuBuildError(f"{filename}: expected one top-level class deriving from FtcSlave, "
+                            f"found {len(classes)}")
+    node = classes[0]
+    last = node.bases[-1]
+    if last.end_lineno != node.lineno:
+        raise FmuBuildError(f"{filename}:{node.lineno}: the class line must hold all its bases")
+    lines = source.splitlines(keepends=True)
+    head = lines[node.lineno - 1]
+    lines[node.lineno - 1] = head[:last.end_col_offset] + ", Fmi3Slave" + head[last.end_col_offset:]
+    first = min([node.lineno] + [d.lineno for d in node.decorator_list])
+    lines.insert(first - 1, "from pythonfmu3 import Fmi3Slave  # the class line pythonfmu3 looks for\n")
+    return "".join(lines)
+
+
+def _stage(script: Path, stage: Path, core_package: Path, core_name: str,
+           fmi_version: str = "2") -> tuple[Path, Path, str]:
     """Write the rewritten script and vendored package into ``stage``."""
-    core_hash8 = _core_hash(core_package)[:8]
-    full_hash = source_hash(script, core_package)
-    vendored = f"{VENDOR_PREFIX}{core_hash8}"
+    core_hash8 = _core_hash(core_package, fmi_version)[:8]
+    full_hash = source_hash(script, core_package, fmi_version)
+    vendored = f"{VENDOR_PREFIX if fmi_version == '2' else VENDOR_PREFIX3}{core_hash8}"
     pkg_dir = stage / vendored
     pkg_dir.mkdir(parents=True)
     for src in _core_files(core_package):
@@ -368,7 +454,11 @@ def _stage(script: Path, stage: Path, core_package: Path, core_name: str) -> tup
                                        filename=str(src), forbidden=("ftcfmu", "fmus", "orchestration")))
     for d in [pkg_dir, *[p for p in pkg_dir.rglob("*") if p.is_dir()]]:
         (d / "__init__.py").touch(exist_ok=True)
-    (pkg_dir / "fmi_support.py").write_text(SUPPORT_FILE.read_text())
+    if fmi_version == "3":
+        (pkg_dir / "fmi_support.py").write_text(_fmi3_imports(SUPPORT_FILE.read_text(), str(SUPPORT_FILE)))
+        (pkg_dir / "fmi3_support.py").write_text(SUPPORT3_FILE.read_text())
+    else:
+        (pkg_dir / "fmi_support.py").write_text(SUPPORT_FILE.read_text())
     # Import every module of the vendored package when it is first imported: an
     # importer may delete the FMU's unpacked folder after use (fmpy.simulate_fmu
     # does), and another FMU sharing this package must not then need a file.
@@ -376,8 +466,8 @@ def _stage(script: Path, stage: Path, core_package: Path, core_name: str) -> tup
     init = pkg_dir / "__init__.py"
     init.write_text(init.read_text() + "\nfrom . import " + ", ".join(mods) + "  # noqa: F401  (eager)\n")
     staged = stage / f"{script.stem}_{full_hash[:8]}.py"
-    staged.write_text(rewrite_imports(script.read_text(), core_name=core_name,
-                                      vendored=vendored, filename=str(script)))
+    text = rewrite_imports(script.read_text(), core_name=core_name, vendored=vendored, filename=str(script))
+    staged.write_text(_fmi3_class_line(text, str(script)) if fmi_version == "3" else text)
     return staged, pkg_dir, full_hash
 
 
@@ -397,15 +487,37 @@ Path(spec["out"]).write_text(json.dumps({"fmu": str(fmu), "class": cls.__name__,
 """
 
 
-def _run_pythonfmu(staged: Path, pkg_dir: Path, dest: Path, out_json: Path) -> dict:
+_CHILD3 = r"""
+import importlib.util, json, sys
+from pathlib import Path
+spec = json.loads(sys.argv[1])
+stage = spec["stage"]
+sys.path.insert(0, stage)
+from pythonfmu3.builder import FmuBuilder, get_class_name
+fmu = FmuBuilder.build_FMU(spec["script"], dest=spec["dest"], project_files=[spec["pkg"]],
+                           **spec["options"])
+script = Path(spec["script"])
+mspec = importlib.util.spec_from_file_location(script.stem, script)
+mod = importlib.util.module_from_spec(mspec)
+mspec.loader.exec_module(mod)
+cls = getattr(mod, get_class_name(script))
+inst = cls(instance_name="ftcfmu_registry", resources=stage)
+reg = inst.__dict__.get("_ftcfmu_registry") or {"units": {}, "depends_on": {}}
+Path(spec["out"]).write_text(json.dumps({"fmu": str(fmu), "class": cls.__name__, "registry": reg}))
+"""
+
+
+def _run_pythonfmu(staged: Path, pkg_dir: Path, dest: Path, out_json: Path, fmi_version: str = "2") -> dict:
+    options = (dict(canGetAndSetFMUstate=True, canSerializeFMUstate=True) if fmi_version == "2"
+               else dict(canGetAndSetFMUState=True, canSerializeFMUState=True))
     spec = dict(stage=str(staged.parent), script=str(staged), pkg=str(pkg_dir), dest=str(dest),
-                out=str(out_json),
-                options=dict(canGetAndSetFMUstate=True, canSerializeFMUstate=True))
+                out=str(out_json), options=options)
     env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
     # the repo must not be importable from the child: the staged script has to
     # work with the vendored package only
     env.pop("PYTHONPATH", None)
-    proc = subprocess.run([sys.executable, "-c", _CHILD, json.dumps(spec)], cwd=staged.parent,
+    child = _CHILD if fmi_version == "2" else _CHILD3
+    proc = subprocess.run([sys.executable, "-c", child, json.dumps(spec)], cwd=staged.parent,
                           env=env, capture_output=True, text=True)
     if proc.returncode != 0:
         raise FmuBuildError(f"pythonfmu build of {staged.name} failed:\n{proc.stderr.strip()}")
@@ -504,6 +616,66 @@ def _patch_xml(xml: bytes, registry: dict, *, info: dict, model_name: str | None
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True), old_id, new_id
 
 
+def _patch_xml3(xml: bytes, registry: dict, *, info: dict, model_name: str | None,
+                where: str) -> tuple[bytes, str, str]:
+    """The FMI 3.0 counterpart of :func:`_patch_xml` (variables are ``<Float64>`` etc.,
+    ModelStructure ``<Output>``/``<InitialUnknown>`` and ``dependencies`` by value reference)."""
+    root = ET.fromstring(xml)
+    cs = root.find("CoSimulation")
+    old_id = cs.get("modelIdentifier")
+    new_id = model_name or old_id
+    if model_name:
+        root.set("modelName", model_name)
+        cs.set("modelIdentifier", model_name)
+    root.set("generationTool", f"{root.get('generationTool')} + ftcfmu.build "
+                               f"(sources sha256={info['source_hash']})")
+    svs = list(root.find("ModelVariables"))
+    by_name = {sv.get("name"): sv for sv in svs}
+
+    units: dict[str, str] = registry.get("units", {})
+    for name, unit in units.items():
+        if unit not in UNITS:
+            raise FmuBuildError(f"{where}: variable {name!r} has unknown unit {unit!r}; "
+                                f"known units: {sorted(UNITS)} (add it to fmus.build.UNITS)")
+        if by_name[name].tag != "Float64":
+            raise FmuBuildError(f"{where}: variable {name!r} has a unit but is not Float64")
+        by_name[name].set("unit", unit)
+    for old in root.findall("UnitDefinitions"):
+        root.remove(old)
+    if units:
+        ud = ET.Element("UnitDefinitions")
+        for unit in sorted(set(units.values())):
+            u = ET.SubElement(ud, "Unit", name=unit)
+            ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNITS[unit].items()})
+        _insert_ordered(root, ud)
+
+    deps: dict[str, list[str] | None] = registry.get("depends_on", {})
+    for old in root.findall("ModelStructure"):
+        root.remove(old)
+    ms = ET.SubElement(root, "ModelStructure")
+    for sv in svs:
+        if sv.get("causality") != "output":
+            continue
+        name = sv.get("name")
+        attrib = {"valueReference": sv.get("valueReference")}
+        d = deps.get(name)
+        if d is not None:
+            vrs = []
+            for dn in d:
+                if dn not in by_name or by_name[dn].get("causality") != "input":
+                    raise FmuBuildError(f"{where}: output {name!r} depends_on {dn!r}, which is not an input")
+                vrs.append(int(by_name[dn].get("valueReference")))
+            attrib["dependencies"] = " ".join(map(str, sorted(vrs)))
+        ET.SubElement(ms, "Output", attrib)
+    for sv in svs:
+        caus, ini = sv.get("causality"), sv.get("initial")
+        if (caus == "output" and ini in (None, "approx", "calculated")
+                and sv.get("variability") != "constant") or caus == "calculatedParameter":
+            ET.SubElement(ms, "InitialUnknown", valueReference=sv.get("valueReference"))
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True), old_id, new_id
+
+
 def _patch_fmu(fmu: Path, registry: dict, *, info: dict, model_name: str | None,
                dest: Path, wrapper: Path | None = None) -> None:
     """Rewrite ``fmu`` into ``dest`` with the patched modelDescription.
@@ -514,8 +686,8 @@ def _patch_fmu(fmu: Path, registry: dict, *, info: dict, model_name: str | None,
     with zipfile.ZipFile(fmu) as zin:
         entries = [(i, zin.read(i.filename)) for i in zin.infolist()]
     md = next(data for i, data in entries if i.filename == "modelDescription.xml")
-    new_md, old_id, new_id = _patch_xml(md, registry, info=info, model_name=model_name,
-                                        where=info["script"])
+    patch = _patch_xml3 if info.get("fmi_version") == "3" else _patch_xml
+    new_md, old_id, new_id = patch(md, registry, info=info, model_name=model_name, where=info["script"])
     tmp = dest.with_suffix(".fmu.tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
         for i, data in entries:
@@ -540,7 +712,7 @@ def _patch_fmu(fmu: Path, registry: dict, *, info: dict, model_name: str | None,
 # --------------------------------------------------------------------------- #
 def build_fmu(script: Path, out_dir: Path, *, model_name: str | None = None,
               core_package: Path = CORE_DIR, core_import_name: str | None = None,
-              validate: bool = True) -> Path:
+              validate: bool = True, fmi_version: str = "2") -> Path:
     """Build one FMU from a pythonfmu slave script.
 
     Parameters
@@ -559,6 +731,9 @@ def build_fmu(script: Path, out_dir: Path, *, model_name: str | None = None,
         (default: the directory name).
     validate : bool
         Run ``fmpy.validation.validate_fmu`` and raise on any problem.
+    fmi_version : {"2", "3"}
+        FMI 2.0 (pythonfmu, the project's wrapper binary) or FMI 3.0 (pythonfmu3 over
+        :mod:`ftcfmu.fmus.fmi3_support`, pythonfmu3's binary).
 
     Returns
     -------
@@ -571,6 +746,7 @@ def build_fmu(script: Path, out_dir: Path, *, model_name: str | None = None,
         Naming the script and the failing step / variable / problems.
     """
     script = Path(script).resolve()
+    fmi_version = _check_version(fmi_version)
     out_dir = Path(out_dir)
     core_package = Path(core_package).resolve()
     core_name = core_import_name or (CORE_NAME if core_package == CORE_DIR else core_package.name)
@@ -579,8 +755,8 @@ def build_fmu(script: Path, out_dir: Path, *, model_name: str | None = None,
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="ftcfmu_build_") as tmp:
         tmp = Path(tmp)
-        staged, pkg_dir, full_hash = _stage(script, tmp / "stage", core_package, core_name)
-        res = _run_pythonfmu(staged, pkg_dir, tmp / "out", tmp / "result.json")
+        staged, pkg_dir, full_hash = _stage(script, tmp / "stage", core_package, core_name, fmi_version)
+        res = _run_pythonfmu(staged, pkg_dir, tmp / "out", tmp / "result.json", fmi_version)
         name = model_name or res["class"]
         try:
             rel = script.relative_to(REPO).as_posix()
@@ -588,14 +764,17 @@ def build_fmu(script: Path, out_dir: Path, *, model_name: str | None = None,
             rel = str(script)
         info = {"source_hash": full_hash, "script": rel, "script_name": script.name,
                 "module": staged.stem, "vendored_package": pkg_dir.name, "model_name": name,
-                "class": res["class"]}
+                "class": res["class"], "fmi_version": fmi_version}
         dest = out_dir / f"{name}.fmu"
         lib, why = (None, "stock binary requested (FTCFMU_WRAPPER=stock)")
-        if wrapper_mode() == "ftcfmu":
+        if fmi_version == "3":
+            why = "stock pythonfmu3 binary (no ftcfmu FMI 3.0 wrapper)"
+        elif wrapper_mode() == "ftcfmu":
             lib, why = compile_wrapper()
             if lib is None:
                 log.warning("%s: %s", name, why)
-        info["wrapper"] = why.splitlines()[0] if lib is not None else "pythonfmu: " + why.splitlines()[0]
+        info["wrapper"] = (why.splitlines()[0] if lib is not None or fmi_version == "3"
+                           else "pythonfmu: " + why.splitlines()[0])
         _patch_fmu(Path(res["fmu"]), res["registry"], info=info, model_name=model_name,
                    dest=dest, wrapper=lib)
     if validate:
@@ -624,18 +803,22 @@ def _scripts(scripts: Iterable[str] | None) -> list[Path]:
     return paths
 
 
-def build_all(out_dir: Path = FMUS_DIR, *, scripts: Iterable[str] | None = None) -> list[Path]:
+def build_all(out_dir: Path | None = None, *, scripts: Iterable[str] | None = None,
+              fmi_version: str = "2") -> list[Path]:
     """Build the three ftcfmu FMUs (:data:`FMU_SCRIPTS`) into ``out_dir``.
+
+    ``out_dir`` defaults to :func:`default_fmu_dir` of ``fmi_version``.
 
     Raises
     ------
     FmuBuildError
         If a slave script is missing or a build fails.
     """
+    out_dir = default_fmu_dir(fmi_version) if out_dir is None else out_dir
     built = []
     for s in _scripts(scripts):
         t0 = time.perf_counter()
-        built.append(build_fmu(s, out_dir))
+        built.append(build_fmu(s, out_dir, fmi_version=fmi_version))
         info = read_build_info(built[-1]) or {}
         print(f"built {built[-1]} from {s.name} in {time.perf_counter() - t0:.1f} s "
               f"({info.get('wrapper', '?')})")
@@ -651,8 +834,8 @@ def _find_built(out_dir: Path, script_name: str) -> dict | None:
     return None
 
 
-def is_stale(out_dir: Path = FMUS_DIR, *, scripts: Iterable[str] | None = None,
-             core_package: Path = CORE_DIR) -> bool:
+def is_stale(out_dir: Path | None = None, *, scripts: Iterable[str] | None = None,
+             core_package: Path = CORE_DIR, fmi_version: str = "2") -> bool:
     """Whether the FMUs in ``out_dir`` must be rebuilt.
 
     True if an FMU for one of the scripts is missing or its embedded source
@@ -661,9 +844,11 @@ def is_stale(out_dir: Path = FMUS_DIR, *, scripts: Iterable[str] | None = None,
     checkout that only touches files does not force a rebuild.  Missing
     slave scripts raise :class:`FmuBuildError`.
     """
+    out_dir = default_fmu_dir(fmi_version) if out_dir is None else out_dir
     for s in _scripts(scripts):
         info = _find_built(out_dir, s.name)
-        if info is None or info["source_hash"] != source_hash(s, core_package):
+        if (info is None or info.get("fmi_version", "2") != fmi_version
+                or info["source_hash"] != source_hash(s, core_package, fmi_version)):
             return True
     return False
 

@@ -9,8 +9,11 @@ unit mismatches and unconnected inputs are reported as one
 
 from __future__ import annotations
 
+import importlib.metadata
+import importlib.util
 import logging
 import re
+import sys
 import warnings
 import zipfile
 from dataclasses import dataclass
@@ -144,24 +147,85 @@ def _read_md(comp_name: str, fmu: Path, where: str) -> ModelDescription:
     except SystemFileError as e:
         raise SystemFileError(e.reason, where, comp_name) from None
     version = _fmi_version(fmu)
-    if version is not None and version != "2.0":
-        raise SystemFileError(f"{fmu} is an FMI {version} FMU: only FMI 2.0 co-simulation is supported",
-                              where, comp_name)
+    if version is not None and version not in _VERSIONS:
+        raise SystemFileError(f"{fmu} is an FMI {version} FMU (fmiVersion=\"{version}\"): only FMI 2.0 "
+                              "and 3.0 co-simulation are supported", where, comp_name)
     try:
         md = read_model_description(str(fmu), validate=False)
     except Exception as e:  # zip, XML and fmpy's bare Exception alike
         text = " ".join(str(e).split()) or type(e).__name__
         raise SystemFileError(f"cannot read FMU {fmu}: {text}", where, comp_name) from None
-    if md.fmiVersion != "2.0":
-        raise SystemFileError(f"{fmu} is an FMI {md.fmiVersion} FMU: only FMI 2.0 co-simulation is "
-                              f"supported", where, comp_name)
+    if md.fmiVersion not in _VERSIONS:
+        raise SystemFileError(f"{fmu} is an FMI {md.fmiVersion} FMU (fmiVersion=\"{md.fmiVersion}\"): only "
+                              "FMI 2.0 and 3.0 co-simulation are supported", where, comp_name)
     if md.coSimulation is None:
-        raise SystemFileError(f"{fmu} is a model-exchange FMU only: co-simulation is required",
+        kind = "model-exchange" if md.modelExchange is not None else "scheduled-execution"
+        raise SystemFileError(f"{fmu} is an FMI {md.fmiVersion} {kind} FMU only: co-simulation is required",
                               where, comp_name)
-    binary = f"binaries/{fmpy.platform}/{md.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}"
+    platform = fmpy.platform if md.fmiVersion == "2.0" else fmpy.platform_tuple
+    binary = f"binaries/{platform}/{md.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}"
     if binary not in names:
-        raise SystemFileError(f"{fmu} has no binary for this platform ({binary} missing)", where, comp_name)
+        found = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
+        raise SystemFileError(f"{fmu} has no binary for this platform ({binary} missing; binaries for: "
+                              f"{', '.join(found) or 'none'})", where, comp_name)
+    _check_requirements(fmu, names, where, comp_name)
+    if md.fmiVersion.startswith("3."):
+        _as_checked_types(md, fmu, where, comp_name)
     return md
+
+
+_VERSIONS = ("2.0", "3.0")
+#: FMI 3.0 types under the names the checked system uses (the FMI 2.0 ones); other FMI 3.0
+#: types (Float32, Int8 ... UInt64, Binary, Clock) keep their names and fail where they are used.
+_FMI3_TYPES = {"Float64": "Real", "Int32": "Integer"}
+
+
+def _as_checked_types(md: ModelDescription, fmu: Path, where: str, comp_name: str) -> None:
+    """Rename an FMI 3.0 model description's Float64/Int32 to Real/Integer; reject array variables."""
+    for v in md.modelVariables:
+        if getattr(v, "dimensions", None):
+            raise SystemFileError(f"{fmu}: FMI 3.0 array variables are not supported (give each element "
+                                  "its own scalar variable)", where, comp_name, v.name)
+        v.type = _FMI3_TYPES.get(v.type, v.type)
+
+
+_REQUIREMENT = re.compile(r"\s*([A-Za-z0-9][A-Za-z0-9._-]*)")
+
+
+def _check_requirements(fmu: Path, names: list[str], where: str, comp_name: str) -> None:
+    """A pythonfmu FMU's ``resources/requirements.txt``: every package it names must be importable here.
+
+    Only the presence of each distribution (or top-level module) is checked, not its version.
+    """
+    if "resources/slavemodule.txt" not in names or "resources/requirements.txt" not in names:
+        return
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            text = z.read("resources/requirements.txt").decode("utf-8", "replace")
+    except (OSError, zipfile.BadZipFile, KeyError):
+        return
+    missing = []
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        m = _REQUIREMENT.match(line)
+        if not line or line.startswith("-") or m is None:
+            continue
+        pkg = m.group(1)
+        try:
+            importlib.metadata.distribution(pkg)
+            continue
+        except importlib.metadata.PackageNotFoundError:
+            pass
+        try:
+            if importlib.util.find_spec(pkg.replace("-", "_")) is not None:
+                continue
+        except (ImportError, ValueError):
+            pass
+        missing.append(pkg)
+    if missing:
+        raise SystemFileError(f"{fmu} is a Python FMU that needs the package(s) {', '.join(missing)} "
+                              f"(resources/requirements.txt), not installed in this Python ({sys.executable})",
+                              where, comp_name)
 
 
 def _array_shape(name: str, variables: dict[str, ModelVariable]) -> tuple[int, ...] | None:

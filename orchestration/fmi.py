@@ -1,4 +1,4 @@
-"""The one adapter between the master and fmpy (FMI 2.0 co-simulation).
+"""The one adapter between the master and fmpy (FMI 2.0 and FMI 3.0 co-simulation).
 
 Everything the master needs from fmpy goes through this module: unpacking an FMU,
 instantiating it with callbacks of its own, the raw ctypes functions of the hot path
@@ -11,6 +11,13 @@ Every instance therefore registers the same module-level dispatcher, and its cal
 struct carries the instance's own key as ``componentEnvironment``, which FMI 2.0 passes
 back with every message: each message lands in its own instance's buffer whatever the
 instantiation order.
+
+FMI 3.0.  :class:`Instance3` is the same interface over fmpy's
+:class:`~fmpy.fmi3.FMU3Slave` (Float64, Int32, Boolean, String, Int64 enumerations); its
+hot-path functions take the FMI 2.0 argument lists of :class:`Functions`, so the loops
+do not know the version.  :func:`open_instance` picks the class from the model
+description's ``fmiVersion``.  FMI 3.0 log messages arrive formatted, with the
+instance's key as ``instanceEnvironment``.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ from __future__ import annotations
 import ctypes
 import itertools
 import logging
+import os
 import shutil
 from collections import deque
 from dataclasses import dataclass
@@ -28,8 +36,11 @@ from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.fmi3 import (FMU3Slave, fmi3Boolean, fmi3Float64, fmi3InstanceEnvironment,
+                       fmi3IntermediateUpdateCallback, fmi3LogMessageCallback, fmi3ValueReference)
 
-__all__ = ["STATUS", "CallHook", "FmiCallError", "Functions", "Instance", "remove_unpacked", "unpack"]
+__all__ = ["STATUS", "CallHook", "FmiCallError", "Functions", "Instance", "Instance3", "open_instance",
+           "remove_unpacked", "unpack"]
 
 log = logging.getLogger(__name__)
 
@@ -227,6 +238,128 @@ class Instance:
             _buffers.pop(self._key, None)
             if _by_name.get(self.name.encode("utf-8")) is self.messages:
                 del _by_name[self.name.encode("utf-8")]
+
+
+@fmi3LogMessageCallback
+def _dispatch3(env, status, category, message):
+    text = message.decode("utf-8", "replace") if message else ""
+    line = f"[{_status_name(status).upper()}] {text}".replace("\n", " ")
+    buf = _buffers.get(env or 0)
+    if buf is not None:
+        buf.append(line)
+    if status >= _WARNING or buf is None:
+        log.debug("fmi3 instance %s: %s", env, line)
+
+
+_NO_INTERMEDIATE = fmi3IntermediateUpdateCallback()
+
+
+class Instance3(Instance):
+    """One FMI 3.0 co-simulation instance over fmpy's :class:`~fmpy.fmi3.FMU3Slave`.
+
+    Same interface as :class:`Instance`; ``vtype`` names are the checked system's
+    (``Real`` for Float64, ``Integer`` for Int32, see :mod:`~ftcfmu.orchestration.checks`).
+    """
+
+    _SETTERS = {"Real": "setFloat64", "Integer": "setInt32", "Enumeration": "setInt64",
+                "Boolean": "setBoolean", "String": "setString"}
+
+    def __init__(self, name: str, guid: str, model_identifier: str, unzip_dir: Path):
+        self.name = name
+        self.messages: deque[str] = deque(maxlen=200)
+        self.instantiated = False
+        self.fatal = False
+        self._key = next(_keys)
+        self._unzip_dir = Path(unzip_dir)
+        self._guid = guid
+        self._start, self._stop = 0.0, None
+        try:
+            self._slave = FMU3Slave(guid=guid, unzipDirectory=str(unzip_dir),
+                                    modelIdentifier=model_identifier, instanceName=name)
+        except Exception as e:
+            raise FmiCallError(self, "loading the shared library", f"failure ({e})") from None
+        # out-arguments of fmi3DoStep, allocated once (the loop ignores them: no events, no early return)
+        self._step_out = (fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64())
+
+    def instantiate(self, logging_on: bool) -> None:
+        _buffers[self._key] = self.messages
+        resources = (str(self._unzip_dir / "resources") + os.path.sep).encode("utf-8")
+
+        def inst() -> None:
+            s = self._slave
+            s.component = s.fmi3InstantiateCoSimulation(
+                self.name.encode("utf-8"), self._guid.encode("utf-8"), resources, False, bool(logging_on),
+                False, False, (fmi3ValueReference * 0)(), 0, fmi3InstanceEnvironment(self._key),
+                _dispatch3, _NO_INTERMEDIATE)
+            if not s.component:
+                raise Exception("fmi3InstantiateCoSimulation returned NULL")
+
+        self.call("fmi3InstantiateCoSimulation", inst)
+        self.instantiated = True
+
+    def setup_experiment(self, start: float, stop: float) -> None:
+        self._start, self._stop = start, stop  # FMI 3.0 passes them to fmi3EnterInitializationMode
+
+    def set_start(self, vtype: str, name: str, vr: int, value: Any) -> None:
+        if vtype == "String":
+            value = value.encode("utf-8")
+        fn = self._SETTERS[vtype]
+        self.call(f"fmi3{fn[3:]} ({name})", getattr(self._slave, fn), [vr], [value])
+
+    def enter_initialization_mode(self) -> None:
+        self.call("fmi3EnterInitializationMode",
+                  lambda: self._slave.enterInitializationMode(startTime=self._start, stopTime=self._stop))
+
+    def exit_initialization_mode(self) -> None:
+        self.call("fmi3ExitInitializationMode", self._slave.exitInitializationMode)
+
+    def get_reals(self, vrs: Sequence[int]) -> list[float]:
+        return self.call("fmi3GetFloat64", self._slave.getFloat64, list(vrs))
+
+    def set_reals(self, vrs: Sequence[int], values: Sequence[float]) -> None:
+        self.call("fmi3SetFloat64", self._slave.setFloat64, list(vrs), list(values))
+
+    def terminate(self) -> None:
+        self.call("fmi3Terminate", self._slave.terminate)
+
+    def functions(self, hook: CallHook | None = None) -> Functions:
+        """The hot-path functions with :class:`Functions`' (FMI 2.0) argument lists."""
+        f = self._slave._functions  # the only read of fmpy's private table
+        set_f, get_f, step_f = f["fmi3SetFloat64"], f["fmi3GetFloat64"], f["fmi3DoStep"]
+        out = tuple(ctypes.byref(o) for o in self._step_out)
+
+        def set_real(c, vr, n, ptr):
+            return set_f(c, vr, n, ptr, n)  # scalars only: nValues = nValueReferences
+
+        def get_real(c, vr, n, ptr):
+            return get_f(c, vr, n, ptr, n)
+
+        def do_step(c, t, h, no_set_prior):
+            return step_f(c, t, h, no_set_prior, *out)
+
+        names = ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep")
+        raw = [set_real, get_real, do_step]
+        if hook is not None:
+            raw = [hook(n, fn) for n, fn in zip(names, raw)]
+        return Functions(self._slave.component, *raw)
+
+    def free(self) -> None:
+        """Free the instance (skipped after fmi3Fatal, as after fmi2Fatal)."""
+        try:
+            if self.instantiated and not self.fatal:
+                try:
+                    self._slave.freeInstance()
+                except Exception:  # pragma: no cover
+                    log.warning("fmi3FreeInstance failed for %s", self.name)
+        finally:
+            self.instantiated = False
+            _buffers.pop(self._key, None)
+
+
+def open_instance(name: str, md: Any, unzip_dir: Path) -> Instance:
+    """An :class:`Instance` or :class:`Instance3` for the model description ``md`` (the version dispatch)."""
+    cls = Instance3 if str(md.fmiVersion).startswith("3.") else Instance
+    return cls(name, md.guid, md.coSimulation.modelIdentifier, unzip_dir)
 
 
 def remove_unpacked(folders: Sequence[Path]) -> None:

@@ -39,7 +39,7 @@ import numpy as np
 
 from .checks import CheckedSystem, check_system
 from .faults import FaultInjector, make_injector
-from .fmi import FmiCallError, Instance, remove_unpacked, unpack
+from .fmi import FmiCallError, Instance, open_instance, remove_unpacked, unpack
 from .results import ArrayRecorder, CsvRecorder, Recorder, Tee, to_structured
 from .schedule import LoopStop, build_layout, build_plans, first_non_finite, gauss_seidel_order, run_loop
 from .system import System
@@ -260,7 +260,7 @@ class Master:
                     key = c.fmu.resolve()
                     if key not in folders:
                         folders[key] = unpack(key)
-                    instances.append(Instance(c.name, c.md.guid, c.md.coSimulation.modelIdentifier, folders[key]))
+                    instances.append(open_instance(c.name, c.md, folders[key]))
                 self._initialize(instances, t0, exp.stop, faults)
                 plans = build_plans(layout, chk, instances, values, hook)
                 if stop[0]:
