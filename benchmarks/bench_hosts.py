@@ -18,6 +18,13 @@ and, with ``--stock``, with pythonfmu 0.7.0's stock binary too, then prints:
   ``--speed-rounds`` processes.
 
     python benchmarks/bench_hosts.py [--runs 100] [--ecos-runs 20] [--stock] [--no-crash] [--no-speed]
+
+With ``--fmi-version 3`` it builds the FMI 3.0 variants (pythonfmu3's stock binary) and
+prints the exit crashes in ``--runs`` runs of the FMI 3.0 C host ``tests/hosts/fmi3_host.c``
+per FMU (with and without LD_PRELOAD + PYTHONPATH) and of a plain fmpy (FMU3Slave) script
+loading the three.
+
+    python benchmarks/bench_hosts.py --fmi-version 3 [--runs 100]
 """
 from __future__ import annotations
 
@@ -128,6 +135,70 @@ def _ecos_crashes(fmus: dict[str, Path], work: Path, runs: int, env: dict | None
          "-l", "err"], cwd=work, env=base, capture_output=True).returncode)
 
 
+_FMPY3_EXIT = r"""
+import sys
+from fmpy import extract, read_model_description
+from fmpy.fmi3 import FMU3Slave
+slaves = []
+for path in sys.argv[1:]:
+    md = read_model_description(path)
+    s = FMU3Slave(guid=md.guid, unzipDirectory=extract(path),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=md.modelName)
+    s.instantiate()
+    s.enterInitializationMode(startTime=0.0); s.exitInitializationMode()
+    slaves.append(s)
+for k in range(20):
+    for s in slaves:
+        s.doStep(currentCommunicationPoint=k * 1e-3, communicationStepSize=1e-3)
+for s in slaves:
+    s.terminate(); s.freeInstance()
+"""
+
+
+def _fmi3(args) -> int:
+    """Exit crashes of the FMI 3.0 FMUs (pythonfmu3's binary) in the C host and under fmpy."""
+    import shutil
+    import zipfile
+
+    from fmpy import read_model_description
+    cc = shutil.which(os.environ.get("CC") or "cc") or shutil.which("gcc")
+    with tempfile.TemporaryDirectory(prefix="bench_hosts3_") as tmp:
+        tmp = Path(tmp)
+        exe = tmp / "fmi3_host"
+        subprocess.run([cc, "-O1", "-std=c11", "-Wall", "-o", str(exe), str(REPO / "tests" / "hosts" / "fmi3_host.c"),
+                        "-ldl"], check=True, capture_output=True, text=True)
+        code = ("import sys, json; from pathlib import Path; from ftcfmu.fmus.build import build_all; "
+                "print(json.dumps({p.stem: str(p) for p in build_all(Path(sys.argv[1]), fmi_version='3')}))")
+        out = subprocess.run([sys.executable, "-c", code, str(tmp / "fmus")], capture_output=True, text=True,
+                             check=True).stdout.strip().splitlines()[-1]
+        import json
+        fmus = {k: Path(v) for k, v in json.loads(out).items()}
+        base = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "LD_PRELOAD", "VIRTUAL_ENV")}
+        print(f"FMI 3.0 (pythonfmu3 stock binary): crashes (non-zero exit) in {args.runs} runs; exit codes in brackets")
+        for name in NAMES:
+            md = read_model_description(str(fmus[name]))
+            unz = tmp / f"unz_{name}"
+            with zipfile.ZipFile(fmus[name]) as z:
+                z.extractall(unz)
+            ins = ",".join(str(v.valueReference) for v in md.modelVariables if v.causality == "input") or "-"
+            outs = ",".join(str(v.valueReference) for v in md.modelVariables if v.causality == "output"
+                            and v.type == "Float64") or "-"
+            cmd = [str(exe), str(unz / "binaries" / "x86_64-linux" / f"{name}.so"), str(unz / "resources") + "/",
+                   md.guid, ins, outs, "20", "0.001"]
+            for label, env in (("no preload", base), ("LD_PRELOAD+PYTHONPATH", {**base, **_stock_env()})):
+                t0 = time.perf_counter()
+                first = subprocess.run(cmd, env=env, capture_output=True, text=True)
+                n, codes = _crashes(args.runs, lambda: subprocess.run(cmd, env=env, capture_output=True).returncode)
+                why = "" if first.returncode == 0 else f"  first stderr: {first.stderr.strip().splitlines()[-1:]}"
+                print(f"  C host   {name:13s} {label:22s} {n:4d} / {args.runs}  {codes}  "
+                      f"({(time.perf_counter() - t0) / max(args.runs, 1):.2f} s/run){why}", flush=True)
+        paths = [str(fmus[n]) for n in NAMES]
+        n, codes = _crashes(args.runs, lambda: subprocess.run([sys.executable, "-c", _FMPY3_EXIT, *paths],
+                                                             capture_output=True).returncode)
+        print(f"  fmpy     three FMUs    {n:4d} / {args.runs}  {codes}", flush=True)
+    return 0
+
+
 def _crashes(runs: int, run_once) -> tuple[int, dict]:
     codes: dict[int, int] = {}
     for _ in range(runs):
@@ -144,7 +215,11 @@ def main(argv=None) -> int:
     ap.add_argument("--stock", action="store_true", help="also measure pythonfmu's stock binary")
     ap.add_argument("--no-crash", action="store_true")
     ap.add_argument("--no-speed", action="store_true")
+    ap.add_argument("--fmi-version", choices=("2", "3"), default="2",
+                    help="3: the FMI 3.0 variants' exit crashes (C host, fmpy) instead")
     args = ap.parse_args(argv)
+    if args.fmi_version == "3":
+        return _fmi3(args)
     variants = ["ftcfmu"] + (["stock"] if args.stock else [])
     with tempfile.TemporaryDirectory(prefix="bench_hosts_") as tmp:
         tmp = Path(tmp)

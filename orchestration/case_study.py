@@ -43,13 +43,13 @@ def clear_outputs(out: Path) -> None:
             p.unlink()
 
 
-def ensure_fmus(fmu_dir: Path) -> None:
-    """Build the three FMUs into ``fmu_dir`` if missing or stale."""
+def ensure_fmus(fmu_dir: Path, fmi_version: str = "2") -> None:
+    """Build the three FMUs (FMI ``fmi_version``) into ``fmu_dir`` if missing or stale."""
     from ftcfmu.fmus.build import build_all, is_stale
 
-    if is_stale(fmu_dir):
-        print(f"building FMUs into {fmu_dir}/ ...", flush=True)
-        build_all(fmu_dir)
+    if is_stale(fmu_dir, fmi_version=fmi_version):
+        print(f"building FMI {fmi_version}.0 FMUs into {fmu_dir}/ ...", flush=True)
+        build_all(fmu_dir, fmi_version=fmi_version)
 
 
 def calibrate_threshold(sc: Scenario, fmu_dir: Path, out: Path) -> float:
@@ -87,15 +87,18 @@ def design_threshold(sc: Scenario) -> list[float]:
         raise ScenarioError(f"threshold design: {exc}") from None
 
 
-def run_case_study(sc: Scenario, out: Path, fmu_dir: Path = Path("fmus")) -> dict:
-    """Run every variant, write CSVs, figures and ``summary.json``; return the summary."""
+def run_case_study(sc: Scenario, out: Path, fmu_dir: Path = Path("fmus"), fmi_version: str = "2") -> dict:
+    """Run every variant, write CSVs, figures and ``summary.json``; return the summary.
+
+    ``fmi_version`` "3" builds (if stale) and runs FMI 3.0 FMUs in ``fmu_dir``.
+    """
     from .figures import make_figures
     from .master import run
 
     sc.validate()
     out.mkdir(parents=True, exist_ok=True)
     clear_outputs(out)
-    ensure_fmus(fmu_dir)
+    ensure_fmus(fmu_dir, fmi_version)
     mode = sc.thresholds_by
     if mode == "designed":
         thr = design_threshold(sc)

@@ -69,7 +69,9 @@ def _parser() -> argparse.ArgumentParser:
     s = r.add_argument_group("a system file")
     _add_system_options(s, "system file (.toml) or .ssp to run instead of the case study")
     c = r.add_argument_group("the case study (without --system)")
-    c.add_argument("--fmu-dir", help="where the FMUs are built (default: fmus/)")
+    c.add_argument("--fmu-dir", help="where the FMUs are built (default: fmus/, fmus/fmi3/ with --fmi-version 3)")
+    c.add_argument("--fmi-version", choices=("2", "3"),
+                   help="build and run the three FMUs as FMI 2.0 (default) or FMI 3.0 co-simulation FMUs")
     c.add_argument("--actuator", type=int, action="append", help=f"faulty actuator, 1-based (repeatable; default {d.actuators[0]})")
     c.add_argument("--magnitude", type=float, action="append", help=f"loss gamma in [0, 1) (per --actuator; default {d.magnitude[0]})")
     c.add_argument("--onset", type=float, action="append",
@@ -105,7 +107,9 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"gamma least-squares window time constant (s) (default {d.tau_gamma}; {NOISY_DEFAULTS['tau_gamma']} with noise)")
 
     b = sub.add_parser("build", help="build the project FMUs", description="Build the three FMUs.")
-    b.add_argument("--out", default=None, help="output directory (default: fmus/)")
+    b.add_argument("--out", default=None, help="output directory (default: fmus/, fmus/fmi3/ with --fmi-version 3)")
+    b.add_argument("--fmi-version", choices=("2", "3"), default="2",
+                   help="FMI 2.0 (default; pythonfmu, the ftcfmu wrapper) or FMI 3.0 (pythonfmu3)")
     e = sub.add_parser("export-ssp", help="export a system as SSP 1.0",
                        description="Export a system (default: the case-study system) as SSP 1.0.")
     _add_system_options(e, "system file (default: the case-study system)")
@@ -123,7 +127,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 #: ``run`` options that only the case study reads (dest names).
-CASE_OPTIONS = ("fmu_dir", "actuator", "magnitude", "onset", "ramp", "no_disturbance", "noise_std", "seed",
+CASE_OPTIONS = ("fmu_dir", "fmi_version", "actuator", "magnitude", "onset", "ramp", "no_disturbance", "noise_std", "seed",
                 "estimator", "activation", "delta_th", "delta_settle", "window", "threshold", "threshold_mode",
                 "false_alarms_per_hour", "hold_time", "residual_tau", "tau_gamma", "tolerance", "confidence")
 
@@ -210,7 +214,9 @@ def _run_case_study(args: argparse.Namespace) -> int:
     sc = scenario_from_args(args)
     sc.validate()
     out = _writable_dir(Path(args.out), "--out")
-    summary = run_case_study(sc, out, Path(args.fmu_dir or "fmus"))
+    version = args.fmi_version or "2"
+    fmu_dir = Path(args.fmu_dir or ("fmus" if version == "2" else "fmus/fmi3"))
+    summary = run_case_study(sc, out, fmu_dir, fmi_version=version)
     print(format_table(summary))
     print(f"\nresults in {out}/: {', '.join(v + '.csv' for v in VARIANTS)}, fig3..fig8 PNG, summary.json")
     return 0
@@ -223,7 +229,7 @@ def _main(argv: Sequence[str] | None) -> int:
     if args.command == "build":
         from ftcfmu.fmus.build import build_all
         out = _writable_dir(Path(args.out), "--out") if args.out is not None else None
-        result = build_all(out) if out is not None else build_all()
+        result = build_all(out, fmi_version=args.fmi_version)
         if result is not None:
             print(result)
     elif args.command == "export-ssp":

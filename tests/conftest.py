@@ -17,3 +17,12 @@ def built_fmus(tmp_path_factory) -> dict[str, Path]:
     out = {p.stem: p for p in paths}
     assert set(out) == set(FTCFMU_NAMES), out
     return out
+
+
+@pytest.fixture(scope="session")
+def built_fmus3(tmp_path_factory) -> dict[str, Path]:
+    """The same three FMUs built as FMI 3.0 co-simulation FMUs (``build_all(fmi_version="3")``), once."""
+    paths = build_all(tmp_path_factory.mktemp("ftcfmu_fmus3"), fmi_version="3")
+    out = {p.stem: p for p in paths}
+    assert set(out) == set(FTCFMU_NAMES), out
+    return out
