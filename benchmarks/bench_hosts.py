@@ -19,12 +19,13 @@ and, with ``--stock``, with pythonfmu 0.7.0's stock binary too, then prints:
 
     python benchmarks/bench_hosts.py [--runs 100] [--ecos-runs 20] [--stock] [--no-crash] [--no-speed]
 
-With ``--fmi-version 3`` it builds the FMI 3.0 variants (pythonfmu3's stock binary) and
-prints the exit crashes in ``--runs`` runs of the FMI 3.0 C host ``tests/hosts/fmi3_host.c``
-per FMU (with and without LD_PRELOAD + PYTHONPATH) and of a plain fmpy (FMU3Slave) script
-loading the three.
+With ``--fmi-version 3`` it builds the FMI 3.0 variants (ftcfmu's FMI 3.0 wrapper; with
+``--stock`` also pythonfmu3's stock binary) and prints the exit crashes in ``--runs`` runs
+of the FMI 3.0 C host ``tests/hosts/fmi3_host.c`` per FMU (RTLD_LOCAL, no LD_PRELOAD, no
+PYTHONPATH; the stock binary also with LD_PRELOAD + PYTHONPATH) and of a plain fmpy
+(FMU3Slave) script loading the three and exiting normally.
 
-    python benchmarks/bench_hosts.py --fmi-version 3 [--runs 100]
+    python benchmarks/bench_hosts.py --fmi-version 3 [--runs 100] [--stock]
 """
 from __future__ import annotations
 
@@ -156,12 +157,14 @@ for s in slaves:
 
 
 def _fmi3(args) -> int:
-    """Exit crashes of the FMI 3.0 FMUs (pythonfmu3's binary) in the C host and under fmpy."""
+    """Exit crashes of the FMI 3.0 FMUs in the FMI 3.0 C host and under fmpy (ftcfmu wrapper; --stock too)."""
+    import json
     import shutil
     import zipfile
 
     from fmpy import read_model_description
     cc = shutil.which(os.environ.get("CC") or "cc") or shutil.which("gcc")
+    variants = ["ftcfmu"] + (["stock"] if args.stock else [])
     with tempfile.TemporaryDirectory(prefix="bench_hosts3_") as tmp:
         tmp = Path(tmp)
         exe = tmp / "fmi3_host"
@@ -169,33 +172,36 @@ def _fmi3(args) -> int:
                         "-ldl"], check=True, capture_output=True, text=True)
         code = ("import sys, json; from pathlib import Path; from ftcfmu.fmus.build import build_all; "
                 "print(json.dumps({p.stem: str(p) for p in build_all(Path(sys.argv[1]), fmi_version='3')}))")
-        out = subprocess.run([sys.executable, "-c", code, str(tmp / "fmus")], capture_output=True, text=True,
-                             check=True).stdout.strip().splitlines()[-1]
-        import json
-        fmus = {k: Path(v) for k, v in json.loads(out).items()}
         base = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "LD_PRELOAD", "VIRTUAL_ENV")}
-        print(f"FMI 3.0 (pythonfmu3 stock binary): crashes (non-zero exit) in {args.runs} runs; exit codes in brackets")
-        for name in NAMES:
-            md = read_model_description(str(fmus[name]))
-            unz = tmp / f"unz_{name}"
-            with zipfile.ZipFile(fmus[name]) as z:
-                z.extractall(unz)
-            ins = ",".join(str(v.valueReference) for v in md.modelVariables if v.causality == "input") or "-"
-            outs = ",".join(str(v.valueReference) for v in md.modelVariables if v.causality == "output"
-                            and v.type == "Float64") or "-"
-            cmd = [str(exe), str(unz / "binaries" / "x86_64-linux" / f"{name}.so"), str(unz / "resources") + "/",
-                   md.guid, ins, outs, "20", "0.001"]
-            for label, env in (("no preload", base), ("LD_PRELOAD+PYTHONPATH", {**base, **_stock_env()})):
-                t0 = time.perf_counter()
-                first = subprocess.run(cmd, env=env, capture_output=True, text=True)
-                n, codes = _crashes(args.runs, lambda: subprocess.run(cmd, env=env, capture_output=True).returncode)
-                why = "" if first.returncode == 0 else f"  first stderr: {first.stderr.strip().splitlines()[-1:]}"
-                print(f"  C host   {name:13s} {label:22s} {n:4d} / {args.runs}  {codes}  "
-                      f"({(time.perf_counter() - t0) / max(args.runs, 1):.2f} s/run){why}", flush=True)
-        paths = [str(fmus[n]) for n in NAMES]
-        n, codes = _crashes(args.runs, lambda: subprocess.run([sys.executable, "-c", _FMPY3_EXIT, *paths],
-                                                             capture_output=True).returncode)
-        print(f"  fmpy     three FMUs    {n:4d} / {args.runs}  {codes}", flush=True)
+        print(f"FMI 3.0: crashes (non-zero exit) in {args.runs} runs; exit codes in brackets")
+        for v in variants:
+            out = subprocess.run([sys.executable, "-c", code, str(tmp / v)], capture_output=True, text=True,
+                                 check=True, env=dict(os.environ, FTCFMU_WRAPPER=v)).stdout.strip().splitlines()[-1]
+            fmus = {k: Path(p) for k, p in json.loads(out).items()}
+            # the stock binary has no libpython in its needed libraries: its recipe is LD_PRELOAD + PYTHONPATH
+            envs = [("no preload", base)] + ([("LD_PRELOAD+PYTHONPATH", {**base, **_stock_env()})]
+                                             if v == "stock" else [])
+            for name in NAMES:
+                md = read_model_description(str(fmus[name]))
+                unz = tmp / f"unz_{v}_{name}"
+                with zipfile.ZipFile(fmus[name]) as z:
+                    z.extractall(unz)
+                ins = ",".join(str(x.valueReference) for x in md.modelVariables if x.causality == "input") or "-"
+                outs = ",".join(str(x.valueReference) for x in md.modelVariables if x.causality == "output"
+                                and x.type == "Float64") or "-"
+                cmd = [str(exe), str(unz / "binaries" / "x86_64-linux" / f"{name}.so"), str(unz / "resources") + "/",
+                       md.guid, ins, outs, "20", "0.001"]
+                for label, env in envs:
+                    t0 = time.perf_counter()
+                    first = subprocess.run(cmd, env=env, capture_output=True, text=True)
+                    n, codes = _crashes(args.runs, lambda: subprocess.run(cmd, env=env, capture_output=True).returncode)
+                    why = "" if first.returncode == 0 else f"  first stderr: {first.stderr.strip().splitlines()[-1:]}"
+                    print(f"  {v:7s} C host   {name:13s} {label:22s} {n:4d} / {args.runs}  {codes}  "
+                          f"({(time.perf_counter() - t0) / max(args.runs, 1):.2f} s/run){why}", flush=True)
+            paths = [str(fmus[n]) for n in NAMES]
+            n, codes = _crashes(args.runs, lambda: subprocess.run([sys.executable, "-c", _FMPY3_EXIT, *paths],
+                                                                 capture_output=True).returncode)
+            print(f"  {v:7s} fmpy     three FMUs    {n:4d} / {args.runs}  {codes}", flush=True)
     return 0
 
 

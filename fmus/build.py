@@ -29,7 +29,8 @@ imports pointed at ``fmus/fmi3_support.py`` (the pythonfmu 0.7 slave API on
 pythonfmu3's ``Fmi3Slave``) and the slave class line naming ``Fmi3Slave`` (pythonfmu3
 finds the class by a regular expression on that line); pythonfmu3 builds, the
 modelDescription gets the same units and dependencies (FMI 3.0 form), and the
-binary is pythonfmu3's (``binaries/x86_64-linux``).  Default output folder:
+binary is the project's FMI 3.0 wrapper (``fmus/wrapper/ftcfmu_fmi3.c``, at
+``binaries/x86_64-linux``; ``FTCFMU_WRAPPER=stock`` keeps pythonfmu3's).  Default output folder:
 ``fmus/fmi3/`` (same file names as the FMI 2.0 FMUs).
 """
 
@@ -95,6 +96,8 @@ VENDOR_PREFIX = "ftcfmu_core_"
 VENDOR_PREFIX3 = "ftcfmu_core3_"
 #: C source of the project's FMI 2.0 wrapper library (replaces pythonfmu's binary).
 WRAPPER_SOURCE = FMUS_DIR / "wrapper" / "ftcfmu_fmi2.c"
+#: The FMI 3.0 counterpart (replaces pythonfmu3's binary in FMI 3.0 FMUs).
+WRAPPER3_SOURCE = FMUS_DIR / "wrapper" / "ftcfmu_fmi3.c"
 #: Compiler flags of the wrapper; no libpython at link time (it is dlopen'ed, see the source).
 WRAPPER_FLAGS = ("-shared", "-fPIC", "-O2", "-std=c11", "-fvisibility=hidden", "-Wall",
                  "-Wl,-z,defs")
@@ -177,8 +180,10 @@ def source_hash(script: Path, core_package: Path = CORE_DIR, fmi_version: str = 
     fmi_version = _check_version(fmi_version)
     items = _core_items(core_package, fmi_version) + [("build.py", Path(__file__).resolve()),
                                                       (f"script/{script.name}", script)]
-    if fmi_version == "2":  # the FMI 3.0 FMUs keep pythonfmu3's binary
+    if fmi_version == "2":
         items.append((f"wrapper:{wrapper_mode()}", WRAPPER_SOURCE))
+    else:
+        items.append((f"wrapper3:{wrapper_mode()}", WRAPPER3_SOURCE))
     return _hash_files(items)
 
 
@@ -199,13 +204,15 @@ def _cache_dir() -> Path:
     return Path(base) / "wrapper"
 
 
-def compile_wrapper(cc: str | None = None) -> tuple[Path | None, str]:
+def compile_wrapper(cc: str | None = None, source: Path = WRAPPER_SOURCE) -> tuple[Path | None, str]:
     """Compile :data:`WRAPPER_SOURCE` into a shared library, cached by content.
 
     Parameters
     ----------
     cc : str, optional
         C compiler; default ``$CC``, else ``cc``, else ``gcc``.
+    source : Path
+        The wrapper source: :data:`WRAPPER_SOURCE` (FMI 2.0) or :data:`WRAPPER3_SOURCE` (FMI 3.0).
 
     Returns
     -------
@@ -226,19 +233,19 @@ def compile_wrapper(cc: str | None = None) -> tuple[Path | None, str]:
                                  timeout=60).stdout.splitlines()[:1]
     except (OSError, subprocess.SubprocessError) as exc:
         return None, f"C compiler {cc_path} does not run ({exc}): pythonfmu's stock binary kept"
-    h = hashlib.sha256(WRAPPER_SOURCE.read_bytes())
+    h = hashlib.sha256(source.read_bytes())
     h.update("\0".join([*WRAPPER_FLAGS, *WRAPPER_LIBS, *version]).encode())
     key = h.hexdigest()[:16]
-    lib = _cache_dir() / f"ftcfmu_fmi2_{key}.so"
+    lib = _cache_dir() / f"{source.stem}_{key}.so"
     if lib.is_file():
         return lib, f"ftcfmu wrapper {key}"
     lib.parent.mkdir(parents=True, exist_ok=True)
     tmp = lib.with_suffix(f".{os.getpid()}.tmp")
-    proc = subprocess.run([cc_path, *WRAPPER_FLAGS, "-o", str(tmp), str(WRAPPER_SOURCE), *WRAPPER_LIBS],
+    proc = subprocess.run([cc_path, *WRAPPER_FLAGS, "-o", str(tmp), str(source), *WRAPPER_LIBS],
                           capture_output=True, text=True, timeout=300)
     if proc.returncode != 0:
         tmp.unlink(missing_ok=True)
-        return None, (f"{cc_path} failed to compile {WRAPPER_SOURCE.name}: pythonfmu's stock binary kept\n"
+        return None, (f"{cc_path} failed to compile {source.name}: pythonfmu's stock binary kept\n"
                       + proc.stderr.strip())
     os.replace(tmp, lib)  # atomic: concurrent builds share the cache
     return lib, f"ftcfmu wrapper {key}"
@@ -680,9 +687,10 @@ def _patch_fmu(fmu: Path, registry: dict, *, info: dict, model_name: str | None,
                dest: Path, wrapper: Path | None = None) -> None:
     """Rewrite ``fmu`` into ``dest`` with the patched modelDescription.
 
-    With ``wrapper``, every ``binaries/linux64/*.so`` is replaced by it and the
-    runtime record :data:`PYTHON_RECORD` is added.
+    With ``wrapper``, every ``binaries/linux64/*.so`` (FMI 3.0: ``binaries/x86_64-linux/``)
+    is replaced by it and the runtime record :data:`PYTHON_RECORD` is added.
     """
+    linux_dir = "binaries/x86_64-linux/" if info.get("fmi_version") == "3" else "binaries/linux64/"
     with zipfile.ZipFile(fmu) as zin:
         entries = [(i, zin.read(i.filename)) for i in zin.infolist()]
     md = next(data for i, data in entries if i.filename == "modelDescription.xml")
@@ -696,7 +704,7 @@ def _patch_fmu(fmu: Path, registry: dict, *, info: dict, model_name: str | None,
                 data = new_md
             elif name.startswith("binaries/") and Path(name).stem == old_id:
                 name = str(Path(name).with_name(new_id + Path(name).suffix))
-            if wrapper is not None and name.startswith("binaries/linux64/") and name.endswith(".so"):
+            if wrapper is not None and name.startswith(linux_dir) and name.endswith(".so"):
                 data = wrapper.read_bytes()
             zout.writestr(name, data)
         if wrapper is not None:
@@ -733,7 +741,7 @@ def build_fmu(script: Path, out_dir: Path, *, model_name: str | None = None,
         Run ``fmpy.validation.validate_fmu`` and raise on any problem.
     fmi_version : {"2", "3"}
         FMI 2.0 (pythonfmu, the project's wrapper binary) or FMI 3.0 (pythonfmu3 over
-        :mod:`ftcfmu.fmus.fmi3_support`, pythonfmu3's binary).
+        :mod:`ftcfmu.fmus.fmi3_support`, the ftcfmu FMI 3.0 wrapper binary).
 
     Returns
     -------
@@ -767,14 +775,12 @@ def build_fmu(script: Path, out_dir: Path, *, model_name: str | None = None,
                 "class": res["class"], "fmi_version": fmi_version}
         dest = out_dir / f"{name}.fmu"
         lib, why = (None, "stock binary requested (FTCFMU_WRAPPER=stock)")
-        if fmi_version == "3":
-            why = "stock pythonfmu3 binary (no ftcfmu FMI 3.0 wrapper)"
-        elif wrapper_mode() == "ftcfmu":
-            lib, why = compile_wrapper()
+        if wrapper_mode() == "ftcfmu":
+            lib, why = compile_wrapper(source=WRAPPER_SOURCE if fmi_version == "2" else WRAPPER3_SOURCE)
             if lib is None:
                 log.warning("%s: %s", name, why)
-        info["wrapper"] = (why.splitlines()[0] if lib is not None or fmi_version == "3"
-                           else "pythonfmu: " + why.splitlines()[0])
+        stock = "pythonfmu: " if fmi_version == "2" else "pythonfmu3: "
+        info["wrapper"] = why.splitlines()[0] if lib is not None else stock + why.splitlines()[0]
         _patch_fmu(Path(res["fmu"]), res["registry"], info=info, model_name=model_name,
                    dest=dest, wrapper=lib)
     if validate:

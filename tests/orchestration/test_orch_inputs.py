@@ -215,10 +215,10 @@ def _me_only(text):
     ("absolute", None, {"/etc/ftcfmu_evil": b"x"}, "archive entry '/etc/ftcfmu_evil' is absolute"),
     ("backslash", None, {"..\\evil.txt": b"x"}, "archive entry '..\\\\evil.txt' is absolute, has a backslash"),
     ("fmi1", edit_md(lambda t: t.replace('fmiVersion="2.0"', 'fmiVersion="1.0"')), None,
-     "is an FMI 1.0 FMU: only FMI 2.0 co-simulation is supported"),
-    ("fmi3", edit_md(lambda t: t.replace('fmiVersion="2.0"', 'fmiVersion="3.0"')), None,
-     "is an FMI 3.0 FMU: only FMI 2.0 co-simulation is supported"),
-    ("me-only", edit_md(_me_only), None, "is a model-exchange FMU only: co-simulation is required"),
+     'is an FMI 1.0 FMU (fmiVersion="1.0"): only FMI 2.0 and 3.0 co-simulation are supported'),
+    ("fmi4", edit_md(lambda t: t.replace('fmiVersion="2.0"', 'fmiVersion="4.0"')), None,
+     'is an FMI 4.0 FMU (fmiVersion="4.0"): only FMI 2.0 and 3.0 co-simulation are supported'),
+    ("me-only", edit_md(_me_only), None, "is an FMI 2.0 model-exchange FMU only: co-simulation is required"),
 ])
 def test_bad_fmus_named_precisely(fmus, tmp_path, capsys, tmpdir_watch, case, edit, extra, message):
     fmu = rezip(fmus["ftcfix_cplant"], tmp_path / f"{case}.fmu", edit, extra)
