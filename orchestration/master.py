@@ -274,7 +274,7 @@ class Master:
         with _stop_flag() as stop, _sys_path_kept():
             try:
                 for c in chk.components:
-                    instances.append(session.acquire(c.name, c.fmu, c.md.guid, c.md.coSimulation.modelIdentifier))
+                    instances.append(session.acquire(c.name, c.fmu, c.md))
                 self._initialize(instances, t0, exp.stop, faults)
                 plans = build_plans(layout, chk, instances, values, hook, texts)
                 if stop[0]:

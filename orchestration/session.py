@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
-from .fmi import FmiCallError, Instance, remove_unpacked, unpack
+from .fmi import FmiCallError, Instance, open_instance, remove_unpacked, unpack
 
 __all__ = ["Session"]
 
@@ -60,7 +60,7 @@ class Session:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def acquire(self, name: str, fmu: Path, guid: str, model_identifier: str) -> Instance:
+    def acquire(self, name: str, fmu: Path, md: Any) -> Instance:
         """An instance of ``fmu`` for component ``name``: an idle one (already instantiated), else a new one.
 
         A new one is loaded but not instantiated (``Instance.instantiated`` is False):
@@ -69,14 +69,14 @@ class Session:
         if self.closed:
             raise RuntimeError("Session is closed")
         fmu = Path(fmu).resolve()
-        key = (name, fmu, guid)
+        key = (name, fmu, md.guid)
         inst = self._idle.pop(key, None)
         if inst is not None:
             self.reuses += 1
         else:
             if fmu not in self._folders:
                 self._folders[fmu] = unpack(fmu)
-            inst = Instance(name, guid, model_identifier, self._folders[fmu])
+            inst = open_instance(name, md, self._folders[fmu])  # FMI 2.0 or 3.0 by md.fmiVersion
             self.instantiations += 1
         self._busy[id(inst)] = key, inst
         return inst
