@@ -23,7 +23,8 @@ With ``--fmi-version 3`` it builds the FMI 3.0 variants (ftcfmu's FMI 3.0 wrappe
 ``--stock`` also pythonfmu3's stock binary) and prints the exit crashes in ``--runs`` runs
 of the FMI 3.0 C host ``tests/hosts/fmi3_host.c`` per FMU (RTLD_LOCAL, no LD_PRELOAD, no
 PYTHONPATH; the stock binary also with LD_PRELOAD + PYTHONPATH) and of a plain fmpy
-(FMU3Slave) script loading the three and exiting normally.
+(FMU3Slave) script loading the three and exiting normally, and of the ecos CLI on their
+``.ssp`` (``--ecos-runs``).
 
     python benchmarks/bench_hosts.py --fmi-version 3 [--runs 100] [--stock]
 """
@@ -202,6 +203,10 @@ def _fmi3(args) -> int:
             n, codes = _crashes(args.runs, lambda: subprocess.run([sys.executable, "-c", _FMPY3_EXIT, *paths],
                                                                  capture_output=True).returncode)
             print(f"  {v:7s} fmpy     three FMUs    {n:4d} / {args.runs}  {codes}", flush=True)
+            if args.ecos_runs:
+                n, codes = _ecos_crashes(fmus, tmp / f"ecos_{v}", args.ecos_runs,
+                                         _stock_env() if v == "stock" else None)
+                print(f"  {v:7s} ecos CLI .ssp          {n:4d} / {args.ecos_runs}  {codes}", flush=True)
     return 0
 
 
