@@ -38,6 +38,7 @@ from ftcfmu.components.diagnosis import DiagnoserConfig
 from ftcfmu.components.diagnosis import calibrate_threshold as threshold_from_run
 
 from .campaign_metrics import columns, format_csv_row, parse_row, scenario_row, summarize
+from .case_study import design_threshold
 from .campaign_spec import CampaignSpec, CampaignSpecError, ScenarioSpec, expand, spec_toml
 from .scenario import CALIBRATION_SEED_OFFSET, FMU_NAMES, N_U, NOISY_DEFAULTS, Scenario, scenario_system
 
@@ -45,7 +46,8 @@ __all__ = ["Job", "fmu_payload", "prepare", "run_campaign", "run_job"]
 
 _SCENARIO_FIELDS = {"noise_std", "seed", "disturbance", "threshold", "activation", "estimator",
                     "disturbance_onset", "delta_th", "delta_settle", "window", "hold_time", "residual_tau",
-                    "tau_gamma", "calibration_factor", "onset", "ramp"}
+                    "tau_gamma", "calibration_factor", "onset", "ramp", "threshold_mode",
+                    "false_alarms_per_hour", "controller_step"}
 
 
 @dataclass(frozen=True)
@@ -61,12 +63,13 @@ class Job:
     key: str
     scenario: Scenario
     extras: tuple[tuple[str, Any], ...] = ()
-    threshold: float = 1e9
+    threshold: float | tuple[float, ...] = 1e9  # one for all bank observers, or one each (designed)
     ref: Any = None  # (x_final, y) of the reference, for a scenario job
     max_delay: float = 0.5
     band: float = 0.01
     fault_actuators: tuple[int, ...] = ()  # 1-based; empty for a fault-free scenario
     base: Any = None  # a system file's System (base.system != "paper"), its FMUs sent as <component>.fmu
+    roles: tuple[tuple[str, str], ...] = ()  # the base's component of each role: ("uio", "bank"), ...
 
 
 # ---------------------------------------------------------------- systems
@@ -95,13 +98,16 @@ def job_system(job: Job, fmu_dir: Path | None):
     variant = "disturbed" if job.kind == "reference" else "accommodated"
     system = scenario_system(job.scenario, variant, fmu_dir or Path("fmus"), threshold=job.threshold)
     if job.base is not None:
-        base = job.base
+        base, name = job.base, dict(job.roles or ())
         if fmu_dir is not None:
             for c in base.components:
                 base = base.with_component(c.name, fmu=fmu_dir / f"{c.name}.fmu")
         e = system.experiment
-        system = base.with_parameters({c.name: dict(c.parameters) for c in system.components}).with_experiment(
-            start=e.start, stop=e.stop, step=e.step, algorithm=e.algorithm)
+        system = base.with_parameters({name.get(c.name, c.name): dict(c.parameters) for c in system.components})
+        system = system.with_experiment(start=e.start, stop=e.stop, step=e.step, algorithm=e.algorithm)
+        # the scenario's period of the bank and the controller (their parameter h is set to it above)
+        period = job.scenario.controller_step
+        system = system.with_steps({name.get("uio", "uio"): period, name.get("ctrl", "ctrl"): period})
     return _apply_extras(system, job.extras)
 
 
@@ -127,6 +133,15 @@ def worker_session():
     return session
 
 
+def _by_role(res: np.ndarray, roles: Sequence[tuple[str, str]]) -> np.ndarray:
+    """The result with each role's columns renamed to the paper's names (``bank.r_norm[1]`` -> ``uio.r_norm[1]``)."""
+    role_of = {name: role for role, name in roles}
+    out = res.copy()
+    out.dtype.names = tuple(role_of.get(n.partition(".")[0], n.partition(".")[0]) + n[len(n.partition(".")[0]):]
+                            if "." in n else n for n in res.dtype.names)
+    return out
+
+
 def run_job(job: Job, fmu_dir: Path, session=None) -> dict[str, Any]:
     """Run one job; a scenario whose FMU fails returns ``status = "failed"`` with the error (never raises).
 
@@ -137,6 +152,8 @@ def run_job(job: Job, fmu_dir: Path, session=None) -> dict[str, Any]:
     start = time.perf_counter()
     try:
         res = Master(job_system(job, fmu_dir)).run(session=session or worker_session())
+        if any(role != name for role, name in job.roles):  # a renamed base: read its columns by role
+            res = _by_role(res, job.roles)
         if job.kind == "reference":
             norms = _cols(res, "uio.r_norm", N_U)
             return {"key": job.key, "x_final": _cols(res, "plant.x", 4)[-1], "y": _cols(res, "plant.y", 4),
@@ -198,6 +215,11 @@ def _scenario(spec: CampaignSpec, s: ScenarioSpec) -> tuple[Scenario, tuple[tupl
     p = s.params
     kw = {k: v for k, v in p.items() if k in _SCENARIO_FIELDS and v is not None}
     kw.pop("threshold", None)
+    if p.get("threshold") is not None:  # a given threshold is the fixed mode, as ``ftcfmu run --threshold``
+        kw["threshold_mode"] = "fixed"
+    if not kw.get("noise_std", 0.0) > 0:
+        kw.pop("threshold_mode", None)  # noise-free: the fixed threshold (designed/calibrated need noise)
+    kw.setdefault("controller_step", spec.base_controller_step)
     if kw.get("noise_std", 0.0) > 0:  # with noise, unset filter options take ftcfmu run's noisy defaults
         kw = {**{k: v for k, v in NOISY_DEFAULTS.items() if k in _SCENARIO_FIELDS}, **kw}
     if s.fault_free:
@@ -213,7 +235,7 @@ def _scenario(spec: CampaignSpec, s: ScenarioSpec) -> tuple[Scenario, tuple[tupl
 
 def _ref_key(sc: Scenario, extras) -> tuple[str, Scenario]:
     """A reference's key: the fault-free disturbed system's parameters (threshold irrelevant there)."""
-    ref = replace(sc, actuators=(1,), magnitude=(0.0,), activation="never", threshold=None)
+    ref = replace(sc, actuators=(1,), magnitude=(0.0,), activation="never", threshold=None, threshold_mode=None)
     text = json.dumps([repr(ref), [list(e) for e in extras]], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16], ref
 
@@ -235,12 +257,12 @@ def prepare(spec: CampaignSpec) -> tuple[list[ScenarioSpec], dict[str, Job], dic
     for s in scenarios:
         sc, extras = _scenario(spec, s)
         rkey, ref = _ref_key(sc, extras)
-        refs.setdefault(rkey, Job("reference", rkey, ref, extras, base=base))
+        refs.setdefault(rkey, Job("reference", rkey, ref, extras, base=base, roles=spec.roles))
         ckey = None
-        if s.params.get("threshold") is None and sc.noise_std > 0:
+        if s.params.get("threshold") is None and sc.thresholds_by == "calibrated":
             cal = replace(sc, seed=sc.seed + CALIBRATION_SEED_OFFSET)
             ckey, cref = _ref_key(cal, extras)
-            refs.setdefault(ckey, Job("reference", ckey, cref, extras, base=base))
+            refs.setdefault(ckey, Job("reference", ckey, cref, extras, base=base, roles=spec.roles))
         plan[s.id] = (sc, extras, rkey, ckey, s.params.get("threshold"))
     return scenarios, refs, plan
 
@@ -258,7 +280,8 @@ def check_systems(spec: CampaignSpec, plan: Mapping[str, tuple], fmu_dir: Path) 
             continue
         seen.add(keys)
         try:
-            check_system(job_system(Job("scenario", "", sc, extras, base=base), None if base else fmu_dir))
+            check_system(job_system(Job("scenario", "", sc, extras, base=base, roles=spec.roles),
+                                    None if base else fmu_dir))
         except SystemFileError as e:
             names = ", ".join(f"factors.{k!r}" for k in keys) or "base"
             raise CampaignSpecError(f"{spec.source}: {names}: {e}") from None
@@ -372,14 +395,18 @@ def _run_todo(spec, scenarios, todo, refs, plan, ex, csv_path, cols, progress, f
     for s in todo:
         sc, extras, rkey, ckey, thr = plan[s.id]
         r = ref_res[rkey]
-        if thr is None:
+        if thr is None:  # the threshold rule of ``ftcfmu run`` (scenario.Scenario.thresholds_by)
             cal = ref_res[ckey] if ckey else None
-            thr = (float(DiagnoserConfig.threshold) if cal is None
-                   else (sc.calibration_factor * cal["peak"] if cal["error"] is None else math.nan))
+            if cal is not None:
+                thr = sc.calibration_factor * cal["peak"] if cal["error"] is None else math.nan
+            elif sc.thresholds_by == "designed":
+                thr = tuple(design_threshold(sc))
+            else:
+                thr = float(DiagnoserConfig.threshold)
         err = r["error"] or (ref_res[ckey]["error"] if ckey else None)
         ref = None if err else (r["x_final"], r["y"])
         acts = () if s.fault_free else tuple(s.params["actuator"])
-        job = Job("scenario", s.id, sc, extras, thr, ref, spec.max_delay, spec.band, acts, fmu_base)
+        job = Job("scenario", s.id, sc, extras, thr, ref, spec.max_delay, spec.band, acts, fmu_base, spec.roles)
         jobs.append((s, job, err))
     by_id = {s.id: s for s in scenarios}
     runnable = [j for _s, j, err in jobs if err is None]

@@ -30,7 +30,7 @@ import numpy as np
 
 from ftcfmu.components import paper
 
-from .scenario import MAX_SEED, N_U, Scenario, ScenarioError
+from .scenario import MAX_SEED, N_U, THRESHOLD_MODES, Scenario, ScenarioError
 
 __all__ = ["CampaignSpec", "CampaignSpecError", "ScenarioSpec", "PAPER_FACTORS", "BUILTIN_SPEC",
            "builtin_spec", "expand", "load_spec", "parse_spec", "scenario_id", "spec_toml"]
@@ -55,10 +55,13 @@ PAPER_FACTORS = {"actuator": "actuator", "magnitude": float, "onset": float, "ra
                  "noise_std": float, "seed": int, "disturbance": bool, "threshold": float,
                  "activation": str, "estimator": str, "disturbance_onset": float, "delta_th": float,
                  "delta_settle": float, "window": float, "hold_time": float, "residual_tau": float,
-                 "tau_gamma": float, "calibration_factor": float}
+                 "tau_gamma": float, "calibration_factor": float, "threshold_mode": str,
+                 "false_alarms_per_hour": float, "controller_step": float}
 #: Paper factors that describe the fault: fault-free runs leave them empty.
 FAULT_FACTORS = ("actuator", "magnitude", "onset", "ramp")
-_SECTIONS = {"base": {"system", "stop", "step", "algorithm"},
+#: The roles of a system-file base (``[base] plant = "p"``...) and the component names they default to.
+ROLES = {"plant": "plant", "bank": "uio", "controller": "ctrl"}
+_SECTIONS = {"base": {"system", "stop", "step", "algorithm", *ROLES},
              "factors": None, "design": {"kind", "samples", "seed", "fault_free"},
              "metrics": {"max_delay", "band"}}
 _DEFAULT_FACTORS = {"actuator": [2], "magnitude": [paper.FAULT_MAGNITUDE], "onset": [paper.FAULT_ONSET]}
@@ -93,6 +96,10 @@ class CampaignSpec:
     band: float = 0.01
     source: str = "<spec>"
     system_file: str = ""  # the resolved system file (not part of the scenario ids)
+    #: a system-file base's component of each role (plant, uio, ctrl), as (role, name) pairs
+    roles: tuple[tuple[str, str], ...] = (("plant", "plant"), ("uio", "uio"), ("ctrl", "ctrl"))
+    #: a system-file base's own step of its bank and controller (multi-rate), None: the base step
+    base_controller_step: float | None = None
 
     @property
     def factor_names(self) -> tuple[str, ...]:
@@ -236,14 +243,39 @@ def parse_spec(data: Mapping[str, Any], source: str = "<spec>", base_dir: Path |
         from .errors import SystemFileError
         from .system import System
         try:
-            names = {c.name for c in System.load(p).components}
+            comps = {c.name: c for c in System.load(p).components}
         except SystemFileError as e:
             raise _err("base.system", str(e), source) from None
-        if not {"plant", "uio", "ctrl"} <= names:
-            raise _err("base.system", f"{p}: needs the components plant, uio and ctrl (fig. 1); "
-                                      f"has {', '.join(sorted(names))}", source)
+        roles = []
+        for role, default in ROLES.items():
+            name = base.get(role, default)
+            if not isinstance(name, str) or name not in comps:
+                how = f"[base] {role} = {name!r}" if role in base else f"no component {default!r}"
+                raise _err(f"base.{role}", f"{p}: {how}: name the {role} among its components "
+                                           f"({', '.join(sorted(comps))}) with [base] {role} = \"NAME\"", source)
+            roles.append((default, name))
+        if len({n for _r, n in roles}) < len(roles):
+            raise _err("base", f"{p}: one component in two roles ({dict(roles)}): plant, bank and controller "
+                               "must be three components", source)
+        kw["roles"] = tuple(roles)
+        r = dict(roles)
+        if comps[r["plant"]].step is not None:
+            raise _err("base.system", f"{p}: component {r['plant']!r} (plant) has step = "
+                                      f"{comps[r['plant']].step}: the campaign steps the plant with base.step",
+                       source)
+        steps = {comps[r["uio"]].step, comps[r["ctrl"]].step}
+        if len(steps) > 1:
+            raise _err("base.system", f"{p}: components {r['uio']!r} and {r['ctrl']!r} (bank, controller) have "
+                                      f"different steps {sorted(steps, key=str)}: the campaign needs one period "
+                                      "for both", source)
+        kw["base_controller_step"] = steps.pop()
         kw["system_file"] = str(p.resolve())
     kw["system"] = system
+    if system == "paper":
+        for role in ROLES:
+            if role in base:
+                raise _err(f"base.{role}", "only for a system-file base (the paper base's components are "
+                                           "plant, uio, ctrl)", source)
     for k in ("stop", "step", "max_delay", "band"):
         tab, sec = (base, "base") if k in ("stop", "step") else (met, "metrics")
         if k in tab:
@@ -289,11 +321,17 @@ def _check_levels(spec: CampaignSpec) -> None:
     f = dict(spec.factors)
     flat = {n: (v.levels() if isinstance(v, Range) else v) for n, v in f.items()}
     try:
-        Scenario(stop=spec.stop, step=spec.step, algorithm=spec.algorithm).validate()
+        Scenario(stop=spec.stop, step=spec.step, algorithm=spec.algorithm,
+                 controller_step=spec.base_controller_step).validate()
     except ScenarioError as e:
         raise _err("base", str(e), src) from None
     for name, levels in flat.items():
         if name not in PAPER_FACTORS or name == "actuator":
+            continue
+        if name == "threshold_mode":  # designed/calibrated need noise: noise-free runs use the fixed one
+            for v in levels:
+                if v not in THRESHOLD_MODES:
+                    raise _err("factors.threshold_mode", f"{v!r} must be one of {list(THRESHOLD_MODES)}", src)
             continue
         for v in levels:
             if name == "magnitude":
@@ -400,7 +438,10 @@ def _toml_value(v: Any) -> str:
 def spec_toml(spec: CampaignSpec) -> str:
     """The expanded spec as TOML (every default written; the campaign's ``spec.toml``)."""
     lines = ["[base]", f"system = {_toml_value(spec.system_file or spec.system)}", f"stop = {spec.stop!r}", f"step = {spec.step!r}",
-             f"algorithm = {_toml_value(spec.algorithm)}", "", "[factors]"]
+             f"algorithm = {_toml_value(spec.algorithm)}"]
+    if spec.system != "paper":
+        lines += [f"{role} = {_toml_value(dict(spec.roles)[name])}" for role, name in ROLES.items()]
+    lines += ["", "[factors]"]
     for n, v in spec.factors:
         key = n if n.isidentifier() else json.dumps(n)
         if n == "actuator" and isinstance(v, list):
