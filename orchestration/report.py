@@ -4,15 +4,20 @@
 runs; a metric that does not exist in a run (no detection, a run that ends
 before the fault or before gamma_hat settles) is None, written as ``null``.
 
-The README's measured-summary table is generated, never typed::
+The README's measured-summary table is generated, never typed: from the default
+run and the runs of :data:`README_RUNS` (noise, simultaneous and sequential faults),
+either from their ``summary.json`` files or running them (``--run DIR``)::
 
-    python -m ftcfmu.orchestration.report --readme-table out/summary.json
+    python -m ftcfmu.orchestration.report --readme-table out/summary.json [noise.json simultaneous.json ...]
+    python -m ftcfmu.orchestration.report --run readme_runs
 """
 from __future__ import annotations
 
 import argparse
 import json
 import math
+import os
+import subprocess
 import sys
 from dataclasses import asdict
 from pathlib import Path
@@ -24,7 +29,15 @@ from ftcfmu.components.closed_loop import settling_time
 
 from .scenario import N_U, N_X, N_Y, Scenario
 
-__all__ = ["fault_table", "format_table", "readme_table", "summarize"]
+__all__ = ["README_RUNS", "fault_table", "format_table", "readme_table", "run_readme_runs", "summarize"]
+
+#: The ``ftcfmu run`` options of the README summary table's extra rows (the default run is the first row block).
+README_RUNS = {
+    "noise": ("--noise-std", "1e-3", "--seed", "3"),
+    "simultaneous": ("--actuator", "1", "--actuator", "2", "--magnitude", "0.5", "--magnitude", "0.7"),
+    "sequential": ("--actuator", "1", "--actuator", "2", "--magnitude", "0.5", "--magnitude", "0.7",
+                   "--onset", "2", "--onset", "3"),
+}
 
 
 def _cols(res: np.ndarray, name: str, n: int) -> np.ndarray:
@@ -150,8 +163,11 @@ def _g(x: float | None, digits: int = 2) -> str:
     return f"{x:.{digits}g}"
 
 
-def readme_table(summary: dict) -> str:
-    """The README's "Summary of the default run" table (Markdown) from a ``summary.json``."""
+def readme_table(summary: dict, variants: Sequence[dict] = ()) -> str:
+    """The README's "Summary of the default run" table (Markdown) from a ``summary.json``.
+
+    ``variants``: the ``summary.json`` of further runs (:data:`README_RUNS`), one row each.
+    """
     s = summary
     st = s["settings"]
     a = st["actuators"][0]
@@ -173,9 +189,52 @@ def readme_table(summary: dict) -> str:
          f"{_g(s['tracking_error_final'])} ({s['tracking_error_final_unaccommodated']:.3g} without accommodation)",
          "< 1e-2"),
     ]
+    rows += [_run_row(v) for v in variants]
     lines = ["| quantity | value | paper / target |", "|---|---|---|"]
     lines += [f"| {q} | {v} | {t} |" if t else f"| {q} | {v} | |" for q, v, t in rows]
     return "\n".join(lines)
+
+
+def _run_row(s: dict) -> tuple[str, str, str]:
+    """One README row for a noisy or multi-fault run: its settings, then per faulty actuator its numbers."""
+    st = s["settings"]
+    acts = "+".join(str(a) for a in st["actuators"])
+    gam = ", ".join(f"{r['gamma_true']:g}" for r in s["per_actuator"])
+    ons = ", ".join(f"{r['onset_s']:g}" for r in s["per_actuator"])
+    noise = f"noise std {_g(st['noise_std'], 1)}, seed {st['seed']}" if st["noise_std"] > 0 else "noise-free"
+    kind = "" if len(st["actuators"]) == 1 else (" simultaneous" if len(set(st["onset"])) == 1 else " sequential")
+    q = f"{noise},{kind} fault{'s' if kind else ''} on actuator{'s' if kind else ''} {acts} (γ {gam}, onset {ons} s)"
+
+    def ms(x: float | None) -> str:
+        return "none" if x is None else f"{x * 1e3:.3g} ms"
+    parts = [f"isolated {'+'.join(map(str, s['isolated_actuators'])) or 'none'}"]
+    for r in s["per_actuator"]:
+        a = r["actuator"]
+        parts.append(f"γ̂{a}: detected {ms(r['detection_delay_s'])}, in the 1 % band "
+                     f"{ms(r['gamma_settling_after_fault_s'])}, accommodated {ms(r['activation_after_fault_s'])} "
+                     f"after its onset, final error {_g(abs(r['gamma_hat_final'] - r['gamma_true']), 1)}")
+    parts.append(f"max \\|x - x_disturbed\\| at {st['stop']:g} s {_g(s['tracking_error_final'])}")
+    target = ("≤ 20 ms, 2 % at 0.5 s, ≤ 0.5 s, < 1e-2" if st["noise_std"] > 0
+              else "1 % by 0.1 s, < 1e-2")
+    return q, "; ".join(parts), target
+
+
+def run_readme_runs(out: Path, fmu_dir: Path | None = None) -> list[Path]:
+    """Run the default case study and :data:`README_RUNS` with ``ftcfmu run`` into ``out/<name>``.
+
+    Each is a child interpreter (pythonfmu: a process that ran an FMU must not build one);
+    returns the ``summary.json`` paths, the default run first.
+    """
+    paths = []
+    for name, opts in {"default": (), **README_RUNS}.items():
+        cmd = [sys.executable, "-m", "ftcfmu.orchestration.cli", "run", "--quiet", "--out", str(out / name), *opts]
+        if fmu_dir is not None:
+            cmd += ["--fmu-dir", str(fmu_dir)]
+        p = subprocess.run(cmd, capture_output=True, text=True, env=os.environ.copy())
+        if p.returncode != 0:
+            raise RuntimeError(f"ftcfmu run {' '.join(opts)}: {p.stderr.strip().splitlines()[-1:]}")
+        paths.append(out / name / "summary.json")
+    return paths
 
 
 def fault_table(summaries: Sequence[dict]) -> str:
@@ -197,24 +256,35 @@ def fault_table(summaries: Sequence[dict]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m ftcfmu.orchestration.report --readme-table SUMMARY.json``: print the README table.
+    """``python -m ftcfmu.orchestration.report --readme-table SUMMARY.json [MORE.json ...]``: the README table.
 
+    ``--run DIR`` runs the default case study and :data:`README_RUNS` into ``DIR`` first;
     ``--fault-table A.json [B.json ...]`` prints the multi-fault table instead.
     """
     ap = argparse.ArgumentParser(prog="python -m ftcfmu.orchestration.report",
-                                 description="Print the README's summary table from a summary.json.")
+                                 description="Print the README's summary table from summary.json files.")
     g = ap.add_mutually_exclusive_group(required=True)
-    g.add_argument("--readme-table", metavar="SUMMARY_JSON", type=Path)
+    g.add_argument("--readme-table", metavar="SUMMARY_JSON", type=Path, nargs="+",
+                   help="the default run's summary.json, then those of the README_RUNS variants")
+    g.add_argument("--run", metavar="DIR", type=Path,
+                   help="run the default case study and the README_RUNS variants into DIR, then print the table")
     g.add_argument("--fault-table", metavar="SUMMARY_JSON", type=Path, nargs="+")
+    ap.add_argument("--fmu-dir", type=Path, help="with --run: the FMU folder (default fmus/)")
     args = ap.parse_args(argv)
+    if args.run is not None:
+        try:
+            args.readme_table = run_readme_runs(args.run, args.fmu_dir)
+        except RuntimeError as e:
+            print(f"{ap.prog}: error: {e}", file=sys.stderr)
+            return 2
     summaries = []
-    for path in args.fault_table or [args.readme_table]:
+    for path in args.fault_table or args.readme_table:
         try:
             summaries.append(json.loads(path.read_text()))
         except (OSError, ValueError) as e:
             print(f"{ap.prog}: error: {path}: {e}", file=sys.stderr)
             return 2
-    print(fault_table(summaries) if args.fault_table else readme_table(summaries[0]))
+    print(fault_table(summaries) if args.fault_table else readme_table(summaries[0], summaries[1:]))
     return 0
 
 

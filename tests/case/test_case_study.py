@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -113,16 +114,63 @@ def test_summary_meets_targets(case):
     assert s["settings"]["stop"] == 7.0 and s["settings"]["actuators"] == [2]
 
 
-def test_readme_summary_table_is_the_generated_one(case):
-    """The README's measured numbers are the command's output for this run (regenerate with it)."""
+@pytest.fixture(scope="module")
+def readme_runs(case):
+    """The README table's extra runs (report.README_RUNS), with ``ftcfmu run`` as a user types them."""
+    from ftcfmu.orchestration.report import README_RUNS
+
+    work = case[0].parent
+    out = {}
+    for name, opts in README_RUNS.items():
+        p = _cli("run", "--quiet", "--out", str(work / name), "--fmu-dir", str(work / "fmus"), *opts, cwd=work)
+        assert p.returncode == 0, p.stderr
+        out[name] = work / name / "summary.json"
+    return out
+
+
+def test_readme_summary_table_is_the_generated_one(case, readme_runs):
+    """The README's measured numbers are the command's output for these runs (regenerate with it)."""
     p = subprocess.run([sys.executable, "-m", "ftcfmu.orchestration.report", "--readme-table",
-                        str(case[0] / "summary.json")], capture_output=True, text=True, timeout=120,
-                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+                        str(case[0] / "summary.json"), *map(str, readme_runs.values())],
+                       capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert p.returncode == 0, p.stderr
     readme = (ROOT / "README.md").read_text()
     block = readme.split("<!-- summary-table -->\n", 1)[1].split("<!-- /summary-table -->", 1)[0]
     assert block.strip() == p.stdout.strip(), (
-        "README summary table is stale: python -m ftcfmu.orchestration.report --readme-table out/summary.json")
+        "README summary table is stale: python -m ftcfmu.orchestration.report --run readme_runs")
+
+
+def _numbers(text: str) -> list[float]:
+    return [float(x) for x in re.findall(r"(?<![\w.])-?\d+(?:\.\d+)?(?:e-?\d+)?", text)]
+
+
+def test_readme_rows_of_noise_and_multi_fault_runs_are_their_summaries(readme_runs):
+    """Each extra row, read back as numbers, is its run's summary.json at the printed precision."""
+    from ftcfmu.orchestration.report import readme_table
+
+    default = json.loads(Path(readme_runs["noise"]).read_text())  # any summary heads the table
+    for name, path in readme_runs.items():
+        s = json.loads(path.read_text())
+        row = readme_table(default, [s]).splitlines()[-1]
+        quantity, value = row.split(" | ")[0], row.split(" | ")[1]
+        st = s["settings"]
+        noise = re.search(r"noise std (\S+), seed (\d+),", quantity)
+        assert (noise is not None) == (st["noise_std"] > 0) and ("noise-free" in quantity) == (noise is None)
+        assert noise is None or (float(noise[1]), int(noise[2])) == (st["noise_std"], st["seed"])
+        assert f"actuators {'+'.join(map(str, st['actuators']))}" in quantity or len(st["actuators"]) == 1
+        parts = value.split("; ")
+        assert parts[0] == "isolated " + "+".join(map(str, st["actuators"]))  # every fault isolated
+        assert s["isolated_actuators"] == st["actuators"]
+        for part, r in zip(parts[1:], s["per_actuator"]):
+            det, band, act, err = _numbers(part.split(":", 1)[1].replace("1 % band", "band"))
+            assert det == pytest.approx(r["detection_delay_s"] * 1e3, rel=5e-3)
+            assert band == pytest.approx(r["gamma_settling_after_fault_s"] * 1e3, rel=5e-3)
+            assert act == pytest.approx(r["activation_after_fault_s"] * 1e3, rel=5e-3)
+            assert err == pytest.approx(abs(r["gamma_hat_final"] - r["gamma_true"]), rel=0.5)
+        assert _numbers(parts[-1])[-1] == pytest.approx(s["tracking_error_final"], rel=0.06)  # 2 digits
+        # the targets the rows stand for (issue 13): noisy and noise-free multi-fault runs
+        assert all(0 < r["detection_delay_s"] <= 0.02 for r in s["per_actuator"])
+        assert s["tracking_error_final"] < 1e-2
 
 
 @pytest.mark.parametrize("variant, fault, dist", [("nominal", False, False), ("disturbed", False, True),
