@@ -6,9 +6,15 @@
 as base64 PNG) to mail to a colleague::
 
     python -m ftcfmu.orchestration.campaign_report campaign/
+
+:func:`readme_table` is the README's built-in-campaign table, generated from a
+``summary.json`` (never typed)::
+
+    python -m ftcfmu.orchestration.campaign_report --readme-table campaign/summary.json [--by noise_std]
 """
 from __future__ import annotations
 
+import argparse
 import base64
 import csv
 import html
@@ -21,7 +27,7 @@ import numpy as np
 
 from .campaign_metrics import parse_row
 
-__all__ = ["FIGURES", "write_report"]
+__all__ = ["FIGURES", "readme_table", "write_report"]
 
 FIGURES = ("roc.png", "detection_delay.png", "isolation_heatmap.png", "gamma_error.png")
 _KNOWN = {"scenario_id", "status", "error"}
@@ -206,5 +212,84 @@ def write_report(out: Path) -> Path:
     return page
 
 
+def _num(x: float | None, digits: int = 2, scale: float = 1.0) -> str:
+    """``digits`` significant digits (small numbers as ``7.4e-3``), ``none`` for a missing number."""
+    if x is None:
+        return "none"
+    x *= scale
+    if x != 0 and not 1e-2 <= abs(x) < 1e4:
+        return np.format_float_scientific(x, precision=digits - 1, trim="-", exp_digits=1)
+    return f"{x:.{digits}g}"
+
+
+def _level_key(level: str) -> tuple:
+    try:
+        return (0, float(level), level)
+    except ValueError:
+        return (1, 0.0, level)
+
+
+def readme_table(summary: Mapping[str, Any], by: str = "noise_std") -> str:
+    """The README's campaign table (Markdown): all scenarios, then one column per level of ``by``.
+
+    Then one confusion line (true set -> isolated set: count) per column, and the wall time.
+    """
+    cols = [("all", summary)]
+    levels = summary.get("by_factor", {}).get(by)
+    if levels is None:
+        raise ValueError(f"no factor {by!r} in the summary (factors: {', '.join(summary.get('by_factor', {}))})")
+    cols += [(f"{by} = {lv}", levels[lv]) for lv in sorted(levels, key=_level_key)]
+
+    def cell(s: Mapping[str, Any], what: str) -> str:
+        d, t = s["detection_delay_s"], s["tracking_error_final"]
+        return {
+            "scenarios": f"{s['scenarios']} ({s['faulty']} + {s['fault_free']})",
+            "failed": str(s["failed"]),
+            "fa": _num(s["false_alarm_rate"]),
+            "md": _num(s["missed_detection_rate"]),
+            "delay": f"{_num(d['mean'], 3, 1e3)} / {_num(d['max'], 3, 1e3)} ms",
+            "iso": _num(s["isolation_accuracy"], 3),
+            "gamma": _num(s["gamma_error_final"]["max"]),
+            "act": f"{_num(s['activation_delay_s']['mean'])} s",
+            "track": f"{_num(t['mean'])} / {_num(t['max'])}",
+        }[what]
+    quantities = [("scenarios (faulty + fault-free)", "scenarios"), ("failed", "failed"),
+                  ("false-alarm rate (fault-free runs)", "fa"), ("missed-detection rate", "md"),
+                  ("detection delay mean / max", "delay"), ("isolation accuracy", "iso"),
+                  ("\\|γ̂ − γ\\| final, max", "gamma"), ("activation delay mean", "act"),
+                  ("tracking error final, mean / max", "track")]
+    lines = ["| quantity | " + " | ".join(c for c, _ in cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    lines += [f"| {q} | " + " | ".join(cell(s, k) for _, s in cols) + " |" for q, k in quantities]
+    lines.append("")
+    for name, s in cols:
+        pairs = [f"{t} → {i}: {n}" for t, row in s["confusion"].items() for i, n in row.items()]
+        lines.append(f"Confusion ({name}, true → isolated): {'; '.join(pairs) or 'no faulty run'}")
+    lines += ["", f"Wall time {_num(summary['wall_s'], 3)} s, {_num(summary['scenarios_per_s'])} scenarios/s."]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m ftcfmu.orchestration.campaign_report DIR``: redraw the figures and ``report.html``.
+
+    ``--readme-table SUMMARY.json [--by FACTOR]`` prints the README's campaign table instead.
+    """
+    ap = argparse.ArgumentParser(prog="python -m ftcfmu.orchestration.campaign_report",
+                                 description="Redraw a campaign's figures and report.html, or print the "
+                                             "README's campaign table.")
+    ap.add_argument("dir", nargs="?", type=Path, default=Path("campaign"), help="campaign folder (default campaign/)")
+    ap.add_argument("--readme-table", metavar="SUMMARY_JSON", type=Path)
+    ap.add_argument("--by", default="noise_std", help="factor whose levels are the columns (default noise_std)")
+    args = ap.parse_args(argv)
+    if args.readme_table is None:
+        print(write_report(args.dir))
+        return 0
+    try:
+        print(readme_table(json.loads(args.readme_table.read_text()), args.by))
+    except (OSError, ValueError, KeyError) as e:
+        print(f"{ap.prog}: error: {args.readme_table}: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
 if __name__ == "__main__":  # pragma: no cover
-    print(write_report(Path(sys.argv[1] if len(sys.argv) > 1 else "campaign")))
+    sys.exit(main())
