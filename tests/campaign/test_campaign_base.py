@@ -62,6 +62,9 @@ def test_noisy_scenario_uses_the_designed_thresholds_of_ftcfmu_run(tmp_path, fmu
         base="", factors='noise_std = [1e-3]\nseed = [4]\nthreshold_mode = ["calibrated"]'), "cal")
     _same_as_run(rows[0], c)
     assert c["thresholds"] != s["thresholds"]
+    # the two rules give different runs, so the first comparison tells them apart
+    assert (s["per_actuator"][0]["detection_time_s"], s["gamma_hat_final"]) != (
+        c["per_actuator"][0]["detection_time_s"], c["gamma_hat_final"])
 
 
 def _renamed(path: Path, system) -> None:
