@@ -92,8 +92,10 @@ def job_system(job: Job, fmu_dir: Path | None):
 
     A system-file base keeps its FMUs (``<component>.fmu`` in ``fmu_dir``; None:
     the file's own paths), connections and parameters; the scenario's
-    parameters of ``plant``, ``uio`` and ``ctrl`` (fault, noise, disturbance,
-    threshold, activation, ``h``) and its experiment are merged over them.
+    parameters of the plant, bank and controller roles (``job.roles``: fault,
+    noise, disturbance, threshold, activation, ``h``), the bank's and the
+    controller's step (``Scenario.controller_step``) and its experiment are
+    merged over them.
     """
     variant = "disturbed" if job.kind == "reference" else "accommodated"
     system = scenario_system(job.scenario, variant, fmu_dir or Path("fmus"), threshold=job.threshold)

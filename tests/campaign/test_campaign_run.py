@@ -1,7 +1,9 @@
 """Campaign runs of the real FMUs: worker-count invariance, kill + --resume, failing scenarios."""
 from __future__ import annotations
 
+import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -150,3 +152,37 @@ def test_system_file_base_gives_the_paper_base_rows(clean_run, tmp_path, fmu_dir
     c = invariant(tmp_path / "moved")[0]
     col = a[0].index("tracking_error_final")
     assert [r[col] for r in c[1:]] != [r[col] for r in b[1:]]
+
+
+def _mask(text: str) -> str:
+    return re.sub(r"none|-?\d+(?:\.\d+)?(?:e-?\d+)?", "N", text)
+
+
+def test_readme_campaign_table_has_the_commands_format(clean_run):
+    """The README's built-in-campaign block is what ``campaign_report --readme-table`` prints (numbers aside:
+    the lead regenerates them from the built-in campaign), and the printed numbers are the summary's."""
+    from pathlib import Path
+    p = subprocess.run([sys.executable, "-m", "ftcfmu.orchestration.campaign_report", "--readme-table",
+                        str(clean_run / "summary.json")], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    mine = p.stdout.strip().splitlines()
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    block = readme.split("<!-- campaign-table -->\n", 1)[1].split("<!-- /campaign-table -->", 1)[0]
+    theirs = block.strip().splitlines()
+    table = [ln for ln in mine if ln.startswith("|")]
+    assert [_mask(ln) for ln in table] == [_mask(ln) for ln in theirs if ln.startswith("|")]
+    conf = [ln.split(":")[0] for ln in mine if ln.startswith("Confusion")]
+    assert conf == [ln.split(":")[0] for ln in theirs if ln.startswith("Confusion")]
+    assert _mask(mine[-1]) == _mask(theirs[-1])  # the wall-time line
+    # the tiny campaign's own numbers, column "all" and the noise-free column
+    s = json.loads((clean_run / "summary.json").read_text())
+    cells = {ln.split(" | ")[0].strip("| "): ln.strip("|").split(" | ")[1:] for ln in table[2:]}
+    assert cells["scenarios (faulty + fault-free)"][0].strip() == f"{s['scenarios']} ({s['faulty']} + {s['fault_free']})"
+    mean, mx = (float(x) for x in re.findall(r"[\d.]+", cells["detection delay mean / max"][0]))
+    assert mean == pytest.approx(s["detection_delay_s"]["mean"] * 1e3, rel=5e-3)
+    assert mx == pytest.approx(s["detection_delay_s"]["max"] * 1e3, rel=5e-3)
+    free = s["by_factor"]["noise_std"]["0.0"]
+    assert float(cells["isolation accuracy"][1]) == free["isolation_accuracy"] == 1.0
+    n_conf = sum(n for row in s["confusion"].values() for n in row.values())
+    assert n_conf == s["faulty"] == sum(int(x) for x in re.findall(r"→ [\w+]+: (\d+)", [ln for ln in mine if
+                                                                                 ln.startswith("Confusion (all")][0]))
