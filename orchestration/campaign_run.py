@@ -394,6 +394,7 @@ def _run_todo(spec, scenarios, todo, refs, plan, ex, csv_path, cols, progress, f
     need = {plan[s.id][2] for s in todo} | {plan[s.id][3] for s in todo if plan[s.id][3]}
     ref_res = {r["key"]: r for r in ex.map_unordered([refs[k] for k in sorted(need)])}
     jobs = []
+    designed: dict[tuple, tuple[float, ...]] = {}
     for s in todo:
         sc, extras, rkey, ckey, thr = plan[s.id]
         r = ref_res[rkey]
@@ -401,8 +402,9 @@ def _run_todo(spec, scenarios, todo, refs, plan, ex, csv_path, cols, progress, f
             cal = ref_res[ckey] if ckey else None
             if cal is not None:
                 thr = sc.calibration_factor * cal["peak"] if cal["error"] is None else math.nan
-            elif sc.thresholds_by == "designed":
-                thr = tuple(design_threshold(sc))
+            elif sc.thresholds_by == "designed":  # ~20 ms each: once per distinct design
+                dkey = (sc.sample_time, sc.residual_tau, sc.noise_std, sc.false_alarms_per_hour)
+                thr = designed.get(dkey) or designed.setdefault(dkey, tuple(design_threshold(sc)))
             else:
                 thr = float(DiagnoserConfig.threshold)
         err = r["error"] or (ref_res[ckey]["error"] if ckey else None)
