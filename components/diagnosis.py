@@ -67,6 +67,7 @@ stepping is a pure function ``(state, y, u) -> state`` (the outputs are part of 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from math import sqrt
 
 import numpy as np
 
@@ -288,6 +289,7 @@ class Diagnoser:
         self._alpha_g = np.exp(-c.h / c.tau_gamma) if c.tau_gamma > 0 else 0.0
         self._hold_steps = int(np.ceil(c.hold_time / c.h - 1e-9))
         self._batch = max(1, int(round(c.gamma_batch / c.h)))
+        self._lam1 = self._alpha_g ** self._batch  # weight of a batch one batch older
         self._lam2 = self._alpha_g ** (2 * self._batch)  # weight^2 of a batch one batch older
         if c.method in ("filtered", "ydot"):
             # continuous eq. (22) on the continuous design; observer run with y held
@@ -373,6 +375,7 @@ class Diagnoser:
             parts += [("rb_s", self.mismatch.order), ("rb_x", s.n), ("rb_u", p), ("rb_f", p * s.m),
                       ("threshold_now", p)]
         self.layout = Layout(parts)
+        self._gamma_block = self.layout.span("S_fu", "gamma_std")  # p values per part (_estimate_gamma)
         if self.mismatch is not None:  # [|x_{k-1}|; |u_{k-1}|], adjacent: one product per step
             self._rb_xu = self.layout.span("rb_x", "rb_u")
         self.state_size = self.layout.size
@@ -724,18 +727,15 @@ class Diagnoser:
         kept as discounted sums of the products of ``A, C``.  Unknown (:data:`GAMMA_STD_UNKNOWN`) before
         :data:`MIN_BATCHES` complete batches.
         """
-        L, c, ag = self.layout, self.config, self._alpha_g
+        c, ag, p = self.config, self._alpha_g, self.system.p
         f, ur, z = fhat.tolist(), u_ref.tolist(), instrument.tolist()
-        s_fz, s_uz, gamma = st[L.S_fu].tolist(), st[L.S_uu].tolist(), st[L.gamma].tolist()
-        weight = st[L.S_w].tolist()  # each window's total weight (windows restart at their own alarm)
-        bf, bu, bk = st[L.B_fz].tolist(), st[L.B_uz].tolist(), st[L.B_k].tolist()
-        vaa, vac, vcc, bn = st[L.V_aa].tolist(), st[L.V_ac].tolist(), st[L.V_cc].tolist(), st[L.B_n].tolist()
-        pf, pu = st[L.P_fz].tolist(), st[L.P_uz].tolist()
-        waa, wac, wcc = st[L.W_aa].tolist(), st[L.W_ac].tolist(), st[L.W_cc].tolist()
-        lam1 = self._alpha_g ** self._batch
-        std = st[L.gamma_std].tolist()
+        # the whole block (S_fu ... gamma_std, p values per part) read and written in one go
+        blk = st[self._gamma_block].tolist()
+        (s_fz, s_uz, weight, bf, bu, bk, vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, gamma,
+         gamma_hat, std) = [blk[j * p:(j + 1) * p] for j in range(len(blk) // p)]  # weight: each window's total
+        lam1 = self._lam1
         u2, lam2 = c.u_min ** 2, self._lam2
-        for i in range(len(f)):
+        for i in range(p):
             weight[i] = ag * weight[i] + 1.0
             fz, uz = f[i] * z[i], ur[i] * z[i]
             s_fz[i] = ag * s_fz[i] + fz
@@ -759,12 +759,10 @@ class Diagnoser:
                 v0 = vaa[i] + 2.0 * g * vac[i] + g * g * vcc[i]
                 # floor: a sampling-noise-negative lag term must not claim certainty
                 var = max(v0 + 2.0 * (waa[i] + g * wac[i] + g * g * wcc[i]), VAR_FLOOR * v0, 0.0)
-                std[i] = (np.sqrt(var) / s_uz[i] if bn[i] >= MIN_BATCHES and s_uz[i] > weight[i] * u2
+                std[i] = (sqrt(var) / s_uz[i] if bn[i] >= MIN_BATCHES and s_uz[i] > weight[i] * u2
                           else GAMMA_STD_UNKNOWN)
-        st[L.S_fu], st[L.S_uu], st[L.S_w], st[L.gamma] = s_fz, s_uz, weight, gamma
-        st[L.B_fz], st[L.B_uz], st[L.B_k] = bf, bu, bk
-        st[L.V_aa], st[L.V_ac], st[L.V_cc], st[L.B_n], st[L.gamma_std] = vaa, vac, vcc, bn, std
-        st[L.P_fz], st[L.P_uz], st[L.W_aa], st[L.W_ac], st[L.W_cc] = pf, pu, waa, wac, wcc
+        st[self._gamma_block] = (s_fz + s_uz + weight + bf + bu + bk + vaa + vac + vcc + bn + pf + pu + waa + wac
+                                 + wcc + gamma + gamma_hat + std)
 
     def outputs(self, st: np.ndarray) -> DiagnosisOutputs:
         """Outputs of a state after a step (residuals, alarms and ``xhat`` are those of t_k)."""
