@@ -263,11 +263,14 @@ class Activation:
         if c.test == "never":
             return
         act = st[L.active_i]
-        iso = (np.asarray(isolated, float) > 0.5) & (act == 0)  # isolated, not yet accommodated
         count = st[L.count]
-        count[~iso] = 0  # the window only counts samples since isolation
-        if not iso.any():
+        # isolated, not yet accommodated (plain floats: nothing else to do on most samples)
+        waiting = [x > 0.5 and not a for x, a in zip(np.asarray(isolated, float).tolist(), act.tolist())]
+        if not any(waiting):
+            count[:] = 0.0  # the window only counts samples since isolation
             return
+        iso = np.array(waiting)
+        count[~iso] = 0
         g = np.asarray(gamma_hat, float)
         ring = st[L.ring].reshape(self.nwin, self.p)
         k = int(st[L.widx])
@@ -372,9 +375,10 @@ class Accommodator:
         new = st.copy()
         self._act.update(new[L.activation], t, gamma_hat, isolated, gamma_true, gamma_std)
         if new[self._active]:
-            g = gamma_hat * new[self._active_i]  # accommodated actuators only, each from its own activation
-            if self.design.refusal(g) is None:
-                new[L.scale] = 1.0 / (1.0 - g)
+            # accommodated actuators only, each from its own activation (plain floats: p values)
+            g = [gh * a for gh, a in zip(np.asarray(gamma_hat, float).tolist(), new[self._active_i].tolist())]
+            if self.design.stable and all(0.0 <= x < 1.0 for x in g):  # PimDesign.refusal, on floats
+                new[L.scale] = [1.0 / (1.0 - x) for x in g]
             else:
                 new[L.refusals] += 1
         return new
