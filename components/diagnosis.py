@@ -376,6 +376,8 @@ class Diagnoser:
                       ("threshold_now", p)]
         self.layout = Layout(parts)
         self._gamma_block = self.layout.span("S_fu", "gamma_std")  # p values per part (_estimate_gamma)
+        self._above_alarm = self.layout.span("above", "alarm")  # and norm_f before them (_latch_alarms)
+        self._norm_above_alarm = self.layout.span("norm_f", "alarm")
         if self.mismatch is not None:  # [|x_{k-1}|; |u_{k-1}|], adjacent: one product per step
             self._rb_xu = self.layout.span("rb_x", "rb_u")
         self.state_size = self.layout.size
@@ -507,32 +509,33 @@ class Diagnoser:
         residuals, alarms and ``xhat`` of ``t_k`` and the latest ``fhat`` and
         ``gamma_hat``.
         """
-        L, lin, z = self.layout, self._linear, self._z
+        L, lin, z, method = self.layout, self._linear, self._z, self.config.method
         z[lin] = state[lin]
         z[self.step_cols.y] = y
         z[self.step_cols.u] = u
         st = state.copy()
-        st[lin] = self.step_map @ z  # observers, memory, residuals, xhat, discrete fhat
+        np.dot(self.step_map, z, out=st[lin])  # observers, memory, residuals, xhat, discrete fhat
         if self.mismatch is not None:
             self._mismatch_threshold(st, y, u)
         self._latch_alarms(st, t)
-        residual = self.config.method == "residual"
+        residual = method == "residual"
         if residual:
             self._restart_filters(st, state, z)
-        if self.config.method in ("discrete", "residual"):
+        if method in ("discrete", "residual"):
             fhat, u_ref, instrument = self._discrete_fault(st, state)
         else:
             fhat, u_ref = self._filtered_fault(st, y, u, ydot)
             st[L.fhat] = fhat
             instrument = u_ref
-        if residual and st[L.t_det] == st[L.t_det]:
-            self._residual_gamma(st)
-            st[L.gamma_hat] = st[L.gamma] * st[L.alarm]
-            st[L.gamma_std] = np.where(st[L.alarm] > 0, st[L.gamma_std], GAMMA_STD_UNKNOWN)
-        elif fhat is not None and st[L.t_det] == st[L.t_det]:  # t_det not nan: detected
-            self._estimate_gamma(st, fhat, u_ref, instrument)
-            st[L.gamma_hat] = st[L.gamma] * st[L.alarm]  # reported for isolated actuators only
-            st[L.gamma_std] = np.where(st[L.alarm] > 0, st[L.gamma_std], GAMMA_STD_UNKNOWN)
+        detected = st[L.t_det] == st[L.t_det]  # t_det not nan
+        if detected and (residual or fhat is not None):
+            if residual:
+                self._residual_gamma(st)
+            else:
+                self._estimate_gamma(st, fhat, u_ref, instrument)
+            alarm = st[L.alarm]  # reported for isolated actuators only
+            np.multiply(st[L.gamma], alarm, out=st[L.gamma_hat])
+            st[L.gamma_std][alarm <= 0] = GAMMA_STD_UNKNOWN
         st[L.k] += 1.0
         return st
 
@@ -578,7 +581,9 @@ class Diagnoser:
         else:
             rf = st[L.residuals]
         nf = np.sqrt(self._block_sum @ (rf * rf)).tolist()
-        above, alarm = st[L.above].tolist(), st[L.alarm].tolist()
+        p = len(nf)
+        flags = st[self._above_alarm].tolist()  # adjacent parts: one read, one store
+        above, alarm = flags[:p], flags[p:]
         newly = []
         thresholds = self._thresholds if self.mismatch is None else st[L.threshold_now].tolist()
         for i, thr in enumerate(thresholds):
@@ -586,7 +591,7 @@ class Diagnoser:
             if not alarm[i] and above[i] > self._hold_steps:
                 alarm[i] = 1.0
                 newly.append(i)
-        st[L.norm_f], st[L.above], st[L.alarm] = nf, above, alarm
+        st[self._norm_above_alarm] = nf + above + alarm
         if newly:
             idx = [i for i, on in enumerate(alarm) if on]
             st[L.isolated] = idx[0] + 1 if len(idx) == 1 else -1
@@ -729,10 +734,11 @@ class Diagnoser:
         """
         c, ag, p = self.config, self._alpha_g, self.system.p
         f, ur, z = fhat.tolist(), u_ref.tolist(), instrument.tolist()
-        # the whole block (S_fu ... gamma_std, p values per part) read and written in one go
-        blk = st[self._gamma_block].tolist()
+        # the whole block (S_fu ... gamma_std, one row of p values per part) read and written in one go
+        block = st[self._gamma_block].reshape(-1, p)
+        rows = block.tolist()
         (s_fz, s_uz, weight, bf, bu, bk, vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, gamma,
-         gamma_hat, std) = [blk[j * p:(j + 1) * p] for j in range(len(blk) // p)]  # weight: each window's total
+         _, std) = rows  # weight: each window's total
         lam1 = self._lam1
         u2, lam2 = c.u_min ** 2, self._lam2
         for i in range(p):
@@ -761,8 +767,7 @@ class Diagnoser:
                 var = max(v0 + 2.0 * (waa[i] + g * wac[i] + g * g * wcc[i]), VAR_FLOOR * v0, 0.0)
                 std[i] = (sqrt(var) / s_uz[i] if bn[i] >= MIN_BATCHES and s_uz[i] > weight[i] * u2
                           else GAMMA_STD_UNKNOWN)
-        st[self._gamma_block] = (s_fz + s_uz + weight + bf + bu + bk + vaa + vac + vcc + bn + pf + pu + waa + wac
-                                 + wcc + gamma + gamma_hat + std)
+        block[...] = rows  # the rows were updated in place
 
     def outputs(self, st: np.ndarray) -> DiagnosisOutputs:
         """Outputs of a state after a step (residuals, alarms and ``xhat`` are those of t_k)."""
