@@ -130,6 +130,10 @@ class PimDesign:
         """Eq. (3)/(26): ``u = G e - K xhat``."""
         return G @ self.e - K @ xhat
 
+    def admits(self, gamma: list[float]) -> bool:
+        """True when eq. (25) may be applied for ``gamma`` (:meth:`refusal` is None), on plain floats."""
+        return self.stable and all(0.0 <= g < 1.0 for g in gamma)  # a nan fails the range
+
     def refusal(self, gamma: np.ndarray) -> str | None:
         """Why eq. (25) must not be applied for ``gamma`` (None: it may)."""
         if not (gamma.min() >= 0 and gamma.max() < 1):
@@ -264,12 +268,12 @@ class Activation:
             return
         act = st[L.active_i]
         count = st[L.count]
-        # isolated, not yet accommodated (plain floats: nothing else to do on most samples)
+        # isolated, not yet accommodated (plain floats: on most samples there is nothing else to do)
         waiting = [x > 0.5 and not a for x, a in zip(np.asarray(isolated, float).tolist(), act.tolist())]
-        if not any(waiting):
+        iso = np.array(waiting) if any(waiting) else None
+        if iso is None:
             count[:] = 0.0  # the window only counts samples since isolation
             return
-        iso = np.array(waiting)
         count[~iso] = 0
         g = np.asarray(gamma_hat, float)
         ring = st[L.ring].reshape(self.nwin, self.p)
@@ -377,7 +381,7 @@ class Accommodator:
         if new[self._active]:
             # accommodated actuators only, each from its own activation (plain floats: p values)
             g = [gh * a for gh, a in zip(np.asarray(gamma_hat, float).tolist(), new[self._active_i].tolist())]
-            if self.design.stable and all(0.0 <= x < 1.0 for x in g):  # PimDesign.refusal, on floats
+            if self.design.admits(g):
                 new[L.scale] = [1.0 / (1.0 - x) for x in g]
             else:
                 new[L.refusals] += 1
