@@ -517,7 +517,7 @@ class Diagnoser:
         np.dot(self.step_map, z, out=st[lin])  # observers, memory, residuals, xhat, discrete fhat
         if self.mismatch is not None:
             self._mismatch_threshold(st, y, u)
-        self._latch_alarms(st, t)
+        alarm = self._latch_alarms(st, t)
         residual = method == "residual"
         if residual:
             self._restart_filters(st, state, z)
@@ -531,11 +531,11 @@ class Diagnoser:
         if detected and (residual or fhat is not None):
             if residual:
                 self._residual_gamma(st)
+                alarms = st[L.alarm]  # reported for isolated actuators only
+                np.multiply(st[L.gamma], alarms, out=st[L.gamma_hat])
+                st[L.gamma_std][alarms <= 0] = GAMMA_STD_UNKNOWN
             else:
-                self._estimate_gamma(st, fhat, u_ref, instrument)
-            alarm = st[L.alarm]  # reported for isolated actuators only
-            np.multiply(st[L.gamma], alarm, out=st[L.gamma_hat])
-            st[L.gamma_std][alarm <= 0] = GAMMA_STD_UNKNOWN
+                self._estimate_gamma(st, fhat, u_ref, instrument, report=alarm)
         st[L.k] += 1.0
         return st
 
@@ -566,13 +566,13 @@ class Diagnoser:
         """Threshold of each bank observer at the last step: the fixed one, plus the mismatch bound if stated."""
         return st[self.layout.threshold_now].copy() if self.mismatch is not None else self.threshold.copy()
 
-    def _latch_alarms(self, st: np.ndarray, t: float) -> None:
+    def _latch_alarms(self, st: np.ndarray, t: float) -> list[float]:
         """Low-pass, norm, threshold, hold time; latch new alarms and restart their gamma windows.
 
         Each observer latches on its own (``t_alarm[i]``), and actuator i's
         gamma window restarts at its own alarm, so that a second fault after a
         first one is estimated from its own onset.  The per-actuator bookkeeping runs on plain floats: for a handful of
-        actuators that is several times faster than tiny-array numpy calls.
+        actuators that is several times faster than tiny-array numpy calls.  Returns the latched alarms (floats).
         """
         L, a = self.layout, self._alpha_r
         if a:  # low-pass on the residual vectors, then their norms
@@ -603,6 +603,7 @@ class Diagnoser:
                              "P_fz", "P_uz", "W_aa", "W_ac", "W_cc"):
                     st[getattr(L, part).start + i] = 0.0
                 st[L.gamma_std.start + i] = GAMMA_STD_UNKNOWN
+        return alarm
 
     def _restart_filters(self, st: np.ndarray, state: np.ndarray, z: np.ndarray) -> None:
         """'residual' estimator: at actuator i's new alarm its regression starts at this sample.
@@ -718,7 +719,7 @@ class Diagnoser:
         wc[:] = self._wc_Phi @ wc + self._wc_G @ y
         return fhat, u_ref
 
-    def _estimate_gamma(self, st, fhat, u_ref, instrument) -> None:
+    def _estimate_gamma(self, st, fhat, u_ref, instrument, report: list[float] | None = None) -> None:
         """Eq. (24) corrected: ``gamma = -S(f z) / S(u z)`` over an exponential window (plain floats).
 
         Its standard error by batch means (``gamma_std``): the window's sums
@@ -730,7 +731,9 @@ class Diagnoser:
         batch sums are negatively correlated, a one-lag Newey-West term)
         ``var = [sum_b lam^(2 age_b) X_b^2 + 2 sum_b lam^(2 age_b - 1) X_b X_(b-1)] / S(u z)^2``,
         kept as discounted sums of the products of ``A, C``.  Unknown (:data:`GAMMA_STD_UNKNOWN`) before
-        :data:`MIN_BATCHES` complete batches.
+        :data:`MIN_BATCHES` complete batches.  With ``report`` (the latched
+        alarms), ``gamma_hat`` and ``gamma_std`` are also set to what the step
+        reports: isolated actuators only.
         """
         c, ag, p = self.config, self._alpha_g, self.system.p
         f, ur, z = fhat.tolist(), u_ref.tolist(), instrument.tolist()
@@ -738,7 +741,7 @@ class Diagnoser:
         block = st[self._gamma_block].reshape(-1, p)
         rows = block.tolist()
         (s_fz, s_uz, weight, bf, bu, bk, vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, gamma,
-         _, std) = rows  # weight: each window's total
+         gamma_hat, std) = rows  # weight: each window's total
         lam1 = self._lam1
         u2, lam2 = c.u_min ** 2, self._lam2
         for i in range(p):
@@ -767,6 +770,11 @@ class Diagnoser:
                 var = max(v0 + 2.0 * (waa[i] + g * wac[i] + g * g * wcc[i]), VAR_FLOOR * v0, 0.0)
                 std[i] = (sqrt(var) / s_uz[i] if bn[i] >= MIN_BATCHES and s_uz[i] > weight[i] * u2
                           else GAMMA_STD_UNKNOWN)
+        if report is not None:
+            for i, on in enumerate(report):
+                gamma_hat[i] = gamma[i] * on
+                if not on > 0:
+                    std[i] = GAMMA_STD_UNKNOWN
         block[...] = rows  # the rows were updated in place
 
     def outputs(self, st: np.ndarray) -> DiagnosisOutputs:
