@@ -67,6 +67,7 @@ stepping is a pure function ``(state, y, u) -> state`` (the outputs are part of 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from math import sqrt
 
 import numpy as np
 
@@ -288,6 +289,7 @@ class Diagnoser:
         self._alpha_g = np.exp(-c.h / c.tau_gamma) if c.tau_gamma > 0 else 0.0
         self._hold_steps = int(np.ceil(c.hold_time / c.h - 1e-9))
         self._batch = max(1, int(round(c.gamma_batch / c.h)))
+        self._lam1 = self._alpha_g ** self._batch  # weight of a batch one batch older
         self._lam2 = self._alpha_g ** (2 * self._batch)  # weight^2 of a batch one batch older
         if c.method in ("filtered", "ydot"):
             # continuous eq. (22) on the continuous design; observer run with y held
@@ -373,6 +375,9 @@ class Diagnoser:
             parts += [("rb_s", self.mismatch.order), ("rb_x", s.n), ("rb_u", p), ("rb_f", p * s.m),
                       ("threshold_now", p)]
         self.layout = Layout(parts)
+        self._gamma_block = self.layout.span("S_fu", "gamma_std")  # p values per part (_estimate_gamma)
+        self._above_alarm = self.layout.span("above", "alarm")  # and norm_f before them (_latch_alarms)
+        self._norm_above_alarm = self.layout.span("norm_f", "alarm")
         if self.mismatch is not None:  # [|x_{k-1}|; |u_{k-1}|], adjacent: one product per step
             self._rb_xu = self.layout.span("rb_x", "rb_u")
         self.state_size = self.layout.size
@@ -504,32 +509,33 @@ class Diagnoser:
         residuals, alarms and ``xhat`` of ``t_k`` and the latest ``fhat`` and
         ``gamma_hat``.
         """
-        L, lin, z = self.layout, self._linear, self._z
+        L, lin, z, method = self.layout, self._linear, self._z, self.config.method
         z[lin] = state[lin]
         z[self.step_cols.y] = y
         z[self.step_cols.u] = u
         st = state.copy()
-        st[lin] = self.step_map @ z  # observers, memory, residuals, xhat, discrete fhat
+        np.dot(self.step_map, z, out=st[lin])  # observers, memory, residuals, xhat, discrete fhat
         if self.mismatch is not None:
             self._mismatch_threshold(st, y, u)
-        self._latch_alarms(st, t)
-        residual = self.config.method == "residual"
+        alarm = self._latch_alarms(st, t)
+        residual = method == "residual"
         if residual:
             self._restart_filters(st, state, z)
-        if self.config.method in ("discrete", "residual"):
+        if method in ("discrete", "residual"):
             fhat, u_ref, instrument = self._discrete_fault(st, state)
         else:
             fhat, u_ref = self._filtered_fault(st, y, u, ydot)
             st[L.fhat] = fhat
             instrument = u_ref
-        if residual and st[L.t_det] == st[L.t_det]:
-            self._residual_gamma(st)
-            st[L.gamma_hat] = st[L.gamma] * st[L.alarm]
-            st[L.gamma_std] = np.where(st[L.alarm] > 0, st[L.gamma_std], GAMMA_STD_UNKNOWN)
-        elif fhat is not None and st[L.t_det] == st[L.t_det]:  # t_det not nan: detected
-            self._estimate_gamma(st, fhat, u_ref, instrument)
-            st[L.gamma_hat] = st[L.gamma] * st[L.alarm]  # reported for isolated actuators only
-            st[L.gamma_std] = np.where(st[L.alarm] > 0, st[L.gamma_std], GAMMA_STD_UNKNOWN)
+        detected = st[L.t_det] == st[L.t_det]  # t_det not nan
+        if detected and (residual or fhat is not None):
+            if residual:
+                self._residual_gamma(st)
+                alarms = st[L.alarm]  # reported for isolated actuators only
+                np.multiply(st[L.gamma], alarms, out=st[L.gamma_hat])
+                st[L.gamma_std][alarms <= 0] = GAMMA_STD_UNKNOWN
+            else:
+                self._estimate_gamma(st, fhat, u_ref, instrument, report=alarm)
         st[L.k] += 1.0
         return st
 
@@ -560,13 +566,13 @@ class Diagnoser:
         """Threshold of each bank observer at the last step: the fixed one, plus the mismatch bound if stated."""
         return st[self.layout.threshold_now].copy() if self.mismatch is not None else self.threshold.copy()
 
-    def _latch_alarms(self, st: np.ndarray, t: float) -> None:
+    def _latch_alarms(self, st: np.ndarray, t: float) -> list[float]:
         """Low-pass, norm, threshold, hold time; latch new alarms and restart their gamma windows.
 
         Each observer latches on its own (``t_alarm[i]``), and actuator i's
         gamma window restarts at its own alarm, so that a second fault after a
         first one is estimated from its own onset.  The per-actuator bookkeeping runs on plain floats: for a handful of
-        actuators that is several times faster than tiny-array numpy calls.
+        actuators that is several times faster than tiny-array numpy calls.  Returns the latched alarms (floats).
         """
         L, a = self.layout, self._alpha_r
         if a:  # low-pass on the residual vectors, then their norms
@@ -575,7 +581,9 @@ class Diagnoser:
         else:
             rf = st[L.residuals]
         nf = np.sqrt(self._block_sum @ (rf * rf)).tolist()
-        above, alarm = st[L.above].tolist(), st[L.alarm].tolist()
+        p = len(nf)
+        flags = st[self._above_alarm].tolist()  # adjacent parts: one read, one store
+        above, alarm = flags[:p], flags[p:]
         newly = []
         thresholds = self._thresholds if self.mismatch is None else st[L.threshold_now].tolist()
         for i, thr in enumerate(thresholds):
@@ -583,7 +591,7 @@ class Diagnoser:
             if not alarm[i] and above[i] > self._hold_steps:
                 alarm[i] = 1.0
                 newly.append(i)
-        st[L.norm_f], st[L.above], st[L.alarm] = nf, above, alarm
+        st[self._norm_above_alarm] = nf + above + alarm
         if newly:
             idx = [i for i, on in enumerate(alarm) if on]
             st[L.isolated] = idx[0] + 1 if len(idx) == 1 else -1
@@ -595,6 +603,7 @@ class Diagnoser:
                              "P_fz", "P_uz", "W_aa", "W_ac", "W_cc"):
                     st[getattr(L, part).start + i] = 0.0
                 st[L.gamma_std.start + i] = GAMMA_STD_UNKNOWN
+        return alarm
 
     def _restart_filters(self, st: np.ndarray, state: np.ndarray, z: np.ndarray) -> None:
         """'residual' estimator: at actuator i's new alarm its regression starts at this sample.
@@ -710,7 +719,7 @@ class Diagnoser:
         wc[:] = self._wc_Phi @ wc + self._wc_G @ y
         return fhat, u_ref
 
-    def _estimate_gamma(self, st, fhat, u_ref, instrument) -> None:
+    def _estimate_gamma(self, st, fhat, u_ref, instrument, report: list[float] | None = None) -> None:
         """Eq. (24) corrected: ``gamma = -S(f z) / S(u z)`` over an exponential window (plain floats).
 
         Its standard error by batch means (``gamma_std``): the window's sums
@@ -722,20 +731,20 @@ class Diagnoser:
         batch sums are negatively correlated, a one-lag Newey-West term)
         ``var = [sum_b lam^(2 age_b) X_b^2 + 2 sum_b lam^(2 age_b - 1) X_b X_(b-1)] / S(u z)^2``,
         kept as discounted sums of the products of ``A, C``.  Unknown (:data:`GAMMA_STD_UNKNOWN`) before
-        :data:`MIN_BATCHES` complete batches.
+        :data:`MIN_BATCHES` complete batches.  With ``report`` (the latched
+        alarms), ``gamma_hat`` and ``gamma_std`` are also set to what the step
+        reports: isolated actuators only.
         """
-        L, c, ag = self.layout, self.config, self._alpha_g
+        c, ag, p = self.config, self._alpha_g, self.system.p
         f, ur, z = fhat.tolist(), u_ref.tolist(), instrument.tolist()
-        s_fz, s_uz, gamma = st[L.S_fu].tolist(), st[L.S_uu].tolist(), st[L.gamma].tolist()
-        weight = st[L.S_w].tolist()  # each window's total weight (windows restart at their own alarm)
-        bf, bu, bk = st[L.B_fz].tolist(), st[L.B_uz].tolist(), st[L.B_k].tolist()
-        vaa, vac, vcc, bn = st[L.V_aa].tolist(), st[L.V_ac].tolist(), st[L.V_cc].tolist(), st[L.B_n].tolist()
-        pf, pu = st[L.P_fz].tolist(), st[L.P_uz].tolist()
-        waa, wac, wcc = st[L.W_aa].tolist(), st[L.W_ac].tolist(), st[L.W_cc].tolist()
-        lam1 = self._alpha_g ** self._batch
-        std = st[L.gamma_std].tolist()
+        # the whole block (S_fu ... gamma_std, one row of p values per part) read and written in one go
+        block = st[self._gamma_block].reshape(-1, p)
+        rows = block.tolist()
+        (s_fz, s_uz, weight, bf, bu, bk, vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, gamma,
+         gamma_hat, std) = rows  # weight: each window's total
+        lam1 = self._lam1
         u2, lam2 = c.u_min ** 2, self._lam2
-        for i in range(len(f)):
+        for i in range(p):
             weight[i] = ag * weight[i] + 1.0
             fz, uz = f[i] * z[i], ur[i] * z[i]
             s_fz[i] = ag * s_fz[i] + fz
@@ -759,12 +768,14 @@ class Diagnoser:
                 v0 = vaa[i] + 2.0 * g * vac[i] + g * g * vcc[i]
                 # floor: a sampling-noise-negative lag term must not claim certainty
                 var = max(v0 + 2.0 * (waa[i] + g * wac[i] + g * g * wcc[i]), VAR_FLOOR * v0, 0.0)
-                std[i] = (np.sqrt(var) / s_uz[i] if bn[i] >= MIN_BATCHES and s_uz[i] > weight[i] * u2
+                std[i] = (sqrt(var) / s_uz[i] if bn[i] >= MIN_BATCHES and s_uz[i] > weight[i] * u2
                           else GAMMA_STD_UNKNOWN)
-        st[L.S_fu], st[L.S_uu], st[L.S_w], st[L.gamma] = s_fz, s_uz, weight, gamma
-        st[L.B_fz], st[L.B_uz], st[L.B_k] = bf, bu, bk
-        st[L.V_aa], st[L.V_ac], st[L.V_cc], st[L.B_n], st[L.gamma_std] = vaa, vac, vcc, bn, std
-        st[L.P_fz], st[L.P_uz], st[L.W_aa], st[L.W_ac], st[L.W_cc] = pf, pu, waa, wac, wcc
+        if report is not None:
+            for i, on in enumerate(report):
+                gamma_hat[i] = gamma[i] * on
+                if not on > 0:
+                    std[i] = GAMMA_STD_UNKNOWN
+        block[...] = rows  # the rows were updated in place
 
     def outputs(self, st: np.ndarray) -> DiagnosisOutputs:
         """Outputs of a state after a step (residuals, alarms and ``xhat`` are those of t_k)."""

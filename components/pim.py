@@ -130,6 +130,10 @@ class PimDesign:
         """Eq. (3)/(26): ``u = G e - K xhat``."""
         return G @ self.e - K @ xhat
 
+    def admits(self, gamma: list[float]) -> bool:
+        """True when eq. (25) may be applied for ``gamma`` (:meth:`refusal` is None), on plain floats."""
+        return self.stable and all(0.0 <= g < 1.0 for g in gamma)  # a nan fails the range
+
     def refusal(self, gamma: np.ndarray) -> str | None:
         """Why eq. (25) must not be applied for ``gamma`` (None: it may)."""
         if not (gamma.min() >= 0 and gamma.max() < 1):
@@ -263,11 +267,14 @@ class Activation:
         if c.test == "never":
             return
         act = st[L.active_i]
-        iso = (np.asarray(isolated, float) > 0.5) & (act == 0)  # isolated, not yet accommodated
         count = st[L.count]
-        count[~iso] = 0  # the window only counts samples since isolation
-        if not iso.any():
+        # isolated, not yet accommodated (plain floats: on most samples there is nothing else to do)
+        waiting = [x > 0.5 and not a for x, a in zip(np.asarray(isolated, float).tolist(), act.tolist())]
+        iso = np.array(waiting) if any(waiting) else None
+        if iso is None:
+            count[:] = 0.0  # the window only counts samples since isolation
             return
+        count[~iso] = 0
         g = np.asarray(gamma_hat, float)
         ring = st[L.ring].reshape(self.nwin, self.p)
         k = int(st[L.widx])
@@ -372,9 +379,10 @@ class Accommodator:
         new = st.copy()
         self._act.update(new[L.activation], t, gamma_hat, isolated, gamma_true, gamma_std)
         if new[self._active]:
-            g = gamma_hat * new[self._active_i]  # accommodated actuators only, each from its own activation
-            if self.design.refusal(g) is None:
-                new[L.scale] = 1.0 / (1.0 - g)
+            # accommodated actuators only, each from its own activation (plain floats: p values)
+            g = [gh * a for gh, a in zip(np.asarray(gamma_hat, float).tolist(), new[self._active_i].tolist())]
+            if self.design.admits(g):
+                new[L.scale] = [1.0 / (1.0 - x) for x in g]
             else:
                 new[L.refusals] += 1
         return new
