@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib.metadata
 import importlib.util
 import logging
+import math
 import re
 import sys
 import warnings
@@ -96,8 +97,19 @@ INT32 = (-2**31, 2**31 - 1)  # fmi2Integer is a C int: larger values would wrap 
 
 #: the FMI 2.0 variable types (every one travels through the master)
 FMI2_TYPES = ("Real", "Integer", "Enumeration", "Boolean", "String")
-#: connections between different types, (output type, input type): the values are exact in the input's type
-WIDENING = frozenset({("Integer", "Real"), ("Integer", "Enumeration"), ("Enumeration", "Integer")})
+#: the FMI 3.0 scalar types beyond those (Float64 and Int32 are checked as Real and Integer)
+FMI3_TYPES = ("Float32", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64", "UInt64", "Binary")
+#: every type that travels through the master
+TYPES = FMI2_TYPES + FMI3_TYPES
+#: range of each integer type (Integer: fmi2Integer and fmi3Int32 are 32-bit C ints)
+INT_RANGE = {"Integer": INT32, "Int8": (-2**7, 2**7 - 1), "UInt8": (0, 2**8 - 1), "Int16": (-2**15, 2**15 - 1),
+             "UInt16": (0, 2**16 - 1), "UInt32": (0, 2**32 - 1), "Int64": (-2**63, 2**63 - 1),
+             "UInt64": (0, 2**64 - 1)}
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+#: connections between different types, (output type, input type): the values are exact in the input's
+#: type (a double holds every Float32 and every integer of up to 32 bits; not a 64-bit one)
+WIDENING = frozenset({("Integer", "Real"), ("Integer", "Enumeration"), ("Enumeration", "Integer")}
+                     | {(t, "Real") for t in ("Float32", "Int8", "UInt8", "Int16", "UInt16", "UInt32")})
 
 
 def enum_items(v: ModelVariable) -> dict[str, int]:
@@ -115,8 +127,26 @@ def _coerce(v: ModelVariable, value: Any, where: str, comp: str, name: str) -> A
 
     Real: int or float (not bool); Integer: int; Boolean: bool or 0/1; String: str
     without NUL; Enumeration: one of its declared items, by value (int) or by name (str).
+    FMI 3.0: Float32 an int or float within the float32 range, rounded to the nearest
+    float32; Int8 ... UInt64 an int within the type's range; Binary a string of hex
+    digits, two per byte, optionally after ``0x`` (``"00ff"``, ``"0x00ff"``, as in the CSV).
     """
     t = v.type
+    if t == "Binary":
+        try:
+            if not isinstance(value, str):
+                raise ValueError
+            return bytes.fromhex(value[2:] if value[:2] in ("0x", "0X") else value)
+        except ValueError:
+            raise SystemFileError(f"value {value!r} does not fit its type Binary (a string of hex digits, two "
+                                  "per byte)", where, comp, name) from None
+    if t == "Float32":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SystemFileError(f"value {value!r} does not fit its type Float32", where, comp, name)
+        if math.isfinite(value) and abs(value) > _FLOAT32_MAX:
+            raise SystemFileError(f"value {value} is beyond the Float32 range (+-{_FLOAT32_MAX:.9g})",
+                                  where, comp, name)
+        return float(np.float32(value))
     if t == "Enumeration" and isinstance(value, str):
         items = enum_items(v)
         if value not in items:
@@ -131,7 +161,7 @@ def _coerce(v: ModelVariable, value: Any, where: str, comp: str, name: str) -> A
         "Enumeration": is_int,
         "Boolean": isinstance(value, bool) or (is_int and value in (0, 1)),
         "String": isinstance(value, str),
-    }.get(t, False)
+    }.get(t, is_int and t in INT_RANGE)
     if not ok:
         raise SystemFileError(f"value {value!r} does not fit its type {t}", where, comp, name)
     if is_int and t in ("Integer", "Enumeration") and not INT32[0] <= value <= INT32[1]:
@@ -141,8 +171,12 @@ def _coerce(v: ModelVariable, value: Any, where: str, comp: str, name: str) -> A
         raise SystemFileError(f"value {value} is not an item of its Enumeration type "
                               f"{getattr(v.declaredType, 'name', '?')!r} ({_items_text(items)})",
                               where, comp, name)
-    if t == "Integer":
-        lo, hi = (v.min if v.min is not None else INT32[0]), (v.max if v.max is not None else INT32[1])
+    if t in INT_RANGE and t != "Integer" and not INT_RANGE[t][0] <= value <= INT_RANGE[t][1]:
+        raise SystemFileError(f"value {value} is out of the {t} range [{INT_RANGE[t][0]}, {INT_RANGE[t][1]}]",
+                              where, comp, name)
+    if t in INT_RANGE:
+        lo = v.min if v.min is not None else INT_RANGE[t][0]
+        hi = v.max if v.max is not None else INT_RANGE[t][1]
         if not int(lo) <= value <= int(hi):
             raise SystemFileError(f"value {value} is outside the variable's range [{lo}, {hi}]",
                                   where, comp, name)
@@ -230,18 +264,22 @@ def _read_md_cached(comp_name: str, fmu: Path, where: str) -> ModelDescription:
 
 
 _VERSIONS = ("2.0", "3.0")
-#: FMI 3.0 types under the names the checked system uses (the FMI 2.0 ones); other FMI 3.0
-#: types (Float32, Int8 ... UInt64, Binary, Clock) keep their names and fail where they are used.
-_FMI3_TYPES = {"Float64": "Real", "Int32": "Integer"}
+#: FMI 3.0 types under the names the checked system uses (the FMI 2.0 ones); the other FMI 3.0
+#: types (:data:`FMI3_TYPES`) keep their names.
+_FMI3_RENAME = {"Float64": "Real", "Int32": "Integer"}
 
 
 def _as_checked_types(md: ModelDescription, fmu: Path, where: str, comp_name: str) -> None:
-    """Rename an FMI 3.0 model description's Float64/Int32 to Real/Integer; reject array variables."""
+    """Rename an FMI 3.0 model description's Float64/Int32 to Real/Integer; reject array variables
+    and clocks (the master has no event mode: a clocked FMU cannot run correctly)."""
     for v in md.modelVariables:
         if getattr(v, "dimensions", None):
             raise SystemFileError(f"{fmu}: FMI 3.0 array variables are not supported (give each element "
                                   "its own scalar variable)", where, comp_name, v.name)
-        v.type = _FMI3_TYPES.get(v.type, v.type)
+        if v.type == "Clock" or getattr(v, "clocks", None):
+            raise SystemFileError(f"{fmu}: FMI 3.0 clocks are not supported ({'a Clock variable' if v.type == 'Clock' else 'a clocked variable'}; "
+                                  "the master has no event mode)", where, comp_name, v.name)
+        v.type = _FMI3_RENAME.get(v.type, v.type)
 
 
 _REQUIREMENT = re.compile(r"\s*([A-Za-z0-9][A-Za-z0-9._-]*)")
@@ -328,12 +366,13 @@ def _resolve_starts(comp, variables, where) -> tuple:
 
 def _check_types(conn, sv: ModelVariable, dv: ModelVariable, where: str, dst: str) -> None:
     """Same type at both ends, or a :data:`WIDENING` pair; two Enumerations need the same items."""
-    if sv.type not in FMI2_TYPES or dv.type not in FMI2_TYPES:
-        raise SystemFileError(f"connection '{conn}': type {sv.type if sv.type not in FMI2_TYPES else dv.type} "
-                              f"is not an FMI 2.0 type", where, dst, dv.name)
+    if sv.type not in TYPES or dv.type not in TYPES:
+        raise SystemFileError(f"connection '{conn}': type {sv.type if sv.type not in TYPES else dv.type} "
+                              f"is not supported", where, dst, dv.name)
     if sv.type != dv.type and (sv.type, dv.type) not in WIDENING:
         raise SystemFileError(f"type mismatch in '{conn}': {sv.type} output to {dv.type} input (allowed: the "
-                              f"same type, Integer -> Real, Integer <-> Enumeration)", where, dst, dv.name)
+                              f"same type, Integer <-> Enumeration, Integer/Float32/Int8..UInt32 -> Real)",
+                              where, dst, dv.name)
     if sv.type == dv.type == "Enumeration" and enum_items(sv) != enum_items(dv):
         raise SystemFileError(f"type mismatch in '{conn}': Enumeration items differ "
                               f"({_items_text(enum_items(sv))} -> {_items_text(enum_items(dv))})",
@@ -424,13 +463,13 @@ def check_system(system: System) -> CheckedSystem:
 
     if system.record is None:  # every output of every type, in model-description order
         record = tuple(f"{c.name}.{v.name}" for c in comps for v in c.md.modelVariables
-                       if v.causality == "output" and v.type in FMI2_TYPES)
+                       if v.causality == "output" and v.type in TYPES)
     else:
         record = tuple(system.record)
         for ref in record:
             cname, vname = split_ref(ref, where)
             v = comp_of(cname).var(vname, where)
-            if v.type not in FMI2_TYPES:
+            if v.type not in TYPES:
                 raise SystemFileError(f"record: type {v.type} cannot be recorded", where, cname, vname)
         if len(set(record)) != len(record):
             raise SystemFileError("record lists a variable twice", where)

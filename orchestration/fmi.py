@@ -13,9 +13,11 @@ back with every message: each message lands in its own instance's buffer whateve
 instantiation order.
 
 FMI 3.0.  :class:`Instance3` is the same interface over fmpy's
-:class:`~fmpy.fmi3.FMU3Slave` (Float64, Int32, Boolean, String, Int64 enumerations); its
-hot-path functions take the FMI 2.0 argument lists of :class:`Functions`, so the loops
-do not know the version.  :func:`open_instance` picks the class from the model
+:class:`~fmpy.fmi3.FMU3Slave` (every scalar type: Float32/64, Int8..UInt64, Boolean,
+String, Binary, Int64 enumerations); its Float64 hot-path functions take the FMI 2.0
+argument lists of :class:`Functions`, so the Real loops do not know the version, while
+its typed ``get``/``set`` tables are the raw FMI 3.0 functions (``nValues``,
+:data:`C_TYPE3` elements) that :class:`~ftcfmu.orchestration.schedule.TypedIO` calls.  :func:`open_instance` picks the class from the model
 description's ``fmiVersion``.  FMI 3.0 log messages arrive formatted, with the
 instance's key as ``instanceEnvironment``.
 """
@@ -39,7 +41,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 from fmpy.fmi3 import (FMU3Slave, fmi3Boolean, fmi3Float64, fmi3InstanceEnvironment,
                        fmi3IntermediateUpdateCallback, fmi3LogMessageCallback, fmi3ValueReference)
 
-__all__ = ["CALL_TYPE", "C_TYPE", "STATUS", "CallHook", "FmiCallError", "Functions", "Instance", "Instance3",
+__all__ = ["CALL_TYPE", "CALL_TYPE3", "C_TYPE", "C_TYPE3", "OBJECT_CALLS", "STATUS", "call_type", "CallHook", "FmiCallError", "Functions", "Instance", "Instance3",
            "open_instance", "remove_unpacked", "unpack"]
 
 log = logging.getLogger(__name__)
@@ -53,6 +55,27 @@ CALL_TYPE = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Bo
              "String": "String"}
 #: call type -> its C element type (fmi2Boolean is a C int in FMI 2.0; a String a char pointer)
 C_TYPE = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int, "String": ctypes.c_char_p}
+
+#: FMI 3.0 variable type (checked names: Real = Float64, Integer = Int32) -> its call type; an
+#: Enumeration travels as fmi3Int64 but, unlike an Int64, is held in the float value vector
+CALL_TYPE3 = {"Real": "Real", "Float32": "Float32", "Int8": "Int8", "UInt8": "UInt8", "Int16": "Int16",
+              "UInt16": "UInt16", "Integer": "Integer", "UInt32": "UInt32", "Int64": "Int64", "UInt64": "UInt64",
+              "Enumeration": "Enumeration", "Boolean": "Boolean", "String": "String", "Binary": "Binary"}
+#: FMI 3.0 call type -> its fmi3Get/fmi3Set suffix and C element type (fmi3Boolean is a 1-byte C bool;
+#: a Binary value is a pointer to its bytes, with a separate size array)
+FMI3_NAME = {"Real": "Float64", "Integer": "Int32", "Enumeration": "Int64"}
+C_TYPE3 = {"Real": ctypes.c_double, "Float32": ctypes.c_float, "Int8": ctypes.c_int8, "UInt8": ctypes.c_uint8,
+           "Int16": ctypes.c_int16, "UInt16": ctypes.c_uint16, "Integer": ctypes.c_int32, "UInt32": ctypes.c_uint32,
+           "Int64": ctypes.c_int64, "UInt64": ctypes.c_uint64, "Enumeration": ctypes.c_int64,
+           "Boolean": ctypes.c_bool, "String": ctypes.c_char_p, "Binary": ctypes.POINTER(ctypes.c_uint8)}
+#: call types whose values are held as Python objects in the value vector's parallel list ``texts``
+#: (bytes, or int for the 64-bit integers, which a double cannot hold exactly)
+OBJECT_CALLS = frozenset({"String", "Binary", "Int64", "UInt64"})
+
+
+def call_type(fmi_version: str, vtype: str) -> str | None:
+    """The call type of a checked variable type in an FMU of ``fmi_version`` (None: no such type)."""
+    return (CALL_TYPE3 if str(fmi_version).startswith("3.") else CALL_TYPE).get(vtype)
 
 _libc = ctypes.CDLL(None)
 _calloc = _libc.calloc
@@ -129,6 +152,9 @@ class Functions:
     do_step: Callable[..., int]
     get: Mapping[str, Callable[..., int]] = field(default_factory=dict)
     set: Mapping[str, Callable[..., int]] = field(default_factory=dict)
+    #: 3 for FMI 3.0: ``get``/``set`` take FMI 3.0 argument lists ``(c, vr, nvr, values, nValues)``
+    #: (Binary: ``(c, vr, nvr, sizes, values, nValues)``) and :data:`C_TYPE3` arrays
+    version: int = 2
 
 
 #: ``hook(call_name, function) -> function`` wraps each hot-path function (e.g. timing).
@@ -293,8 +319,11 @@ class Instance3(Instance):
     (``Real`` for Float64, ``Integer`` for Int32, see :mod:`~ftcfmu.orchestration.checks`).
     """
 
-    _SETTERS = {"Real": "setFloat64", "Integer": "setInt32", "Enumeration": "setInt64",
-                "Boolean": "setBoolean", "String": "setString"}
+    @staticmethod
+    def _fmi3(vtype: str) -> str:
+        """fmi3Get/fmi3Set suffix of a checked variable type (Float64 for Real, ...)."""
+        ct = CALL_TYPE3[vtype]
+        return FMI3_NAME.get(ct, ct)
 
     def __init__(self, name: str, guid: str, model_identifier: str, unzip_dir: Path):
         self.name = name
@@ -333,10 +362,7 @@ class Instance3(Instance):
         self._start, self._stop = start, stop  # FMI 3.0 passes them to fmi3EnterInitializationMode
 
     def set_start(self, vtype: str, name: str, vr: int, value: Any) -> None:
-        if vtype == "String":
-            value = value.encode("utf-8")
-        fn = self._SETTERS[vtype]
-        self.call(f"fmi3{fn[3:]} ({name})", getattr(self._slave, fn), [vr], [value])
+        self.set(vtype, [vr], [value], f" ({name})")
 
     def enter_initialization_mode(self) -> None:
         self.call("fmi3EnterInitializationMode",
@@ -345,20 +371,17 @@ class Instance3(Instance):
     def exit_initialization_mode(self) -> None:
         self.call("fmi3ExitInitializationMode", self._slave.exitInitializationMode)
 
-    _GETTERS = {"Real": "getFloat64", "Integer": "getInt32", "Enumeration": "getInt64",
-                "Boolean": "getBoolean", "String": "getString"}
-
     def get(self, vtype: str, vrs: Sequence[int]) -> list:
-        """Values of the checked type ``vtype`` in one checked call (bytes for a String)."""
-        fn = self._GETTERS[vtype]
-        return list(self.call(f"fmi3{fn[3:]}", getattr(self._slave, fn), list(vrs)))
+        """Values of the checked type ``vtype`` in one checked call (bytes for a String or a Binary)."""
+        t = self._fmi3(vtype)
+        return list(self.call(f"fmi3Get{t}", getattr(self._slave, f"get{t}"), list(vrs)))
 
     def set(self, vtype: str, vrs: Sequence[int], values: Sequence[Any], what: str = "") -> None:
-        """Set values of the checked type ``vtype`` in one checked call."""
-        if vtype == "String":
-            values = [v.encode("utf-8") if isinstance(v, str) else v for v in values]
-        fn = self._SETTERS[vtype]
-        self.call(f"fmi3{fn[3:]}{what}", getattr(self._slave, fn), list(vrs), list(values))
+        """Set values of the checked type ``vtype`` in one checked call (a String as str or bytes)."""
+        if vtype == "String":  # fmpy's setString encodes str itself
+            values = [v.decode("utf-8") if isinstance(v, bytes) else v for v in values]
+        t = self._fmi3(vtype)
+        self.call(f"fmi3Set{t}{what}", getattr(self._slave, f"set{t}"), list(vrs), list(values))
 
     def reset(self) -> None:
         """``fmi3Reset``: back to "instantiated" (for reuse by :mod:`~ftcfmu.orchestration.session`)."""
@@ -390,9 +413,15 @@ class Instance3(Instance):
 
         names = ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep")
         raw = [set_real, get_real, do_step]
+        # the typed blocks' raw functions, FMI 3.0 argument lists (TypedIO passes nValues); an
+        # Enumeration shares fmi3GetInt64/fmi3SetInt64 with the Int64s (a block of its own)
+        tf = {n: f[n] for n in {f"fmi3{op}{FMI3_NAME.get(ct, ct)}" for ct in CALL_TYPE3.values() for op in ("Get", "Set")}}
         if hook is not None:
             raw = [hook(n, fn) for n, fn in zip(names, raw)]
-        return Functions(self._slave.component, *raw)
+            tf = {n: hook(n, fn) for n, fn in tf.items()}
+        get = {ct: tf[f"fmi3Get{FMI3_NAME.get(ct, ct)}"] for ct in CALL_TYPE3.values()}
+        put = {ct: tf[f"fmi3Set{FMI3_NAME.get(ct, ct)}"] for ct in CALL_TYPE3.values()}
+        return Functions(self._slave.component, *raw, get=get, set=put, version=3)
 
     def free(self) -> None:
         """Free the instance (skipped after fmi3Fatal, as after fmi2Fatal)."""

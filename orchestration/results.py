@@ -17,7 +17,15 @@ breaks survive; read it back with :func:`read_csv` or Python's :mod:`csv`).  In 
 in-memory array Integer, Enumeration and Boolean columns are float64 (exact: 32-bit
 integers, Booleans 0.0/1.0) and a String column is an object column of ``str``.  The
 value vector holds a String entry's text in the parallel list ``texts`` (bytes, decoded
-as UTF-8, invalid bytes replaced).  An all-Real recorder takes the same paths as before
+as UTF-8, invalid bytes replaced).
+
+FMI 3.0 types: a Float32 is written as the double it is exactly (shortest round-trip
+digits of that double), Int8 ... UInt64 as decimal integers, a Binary as ``0x`` and two
+lower-case hex digits per byte, always quoted (``"0x00ff"``; :func:`read_csv` gives it
+back as a ``str``).  In memory Float32 and Int8..UInt32 columns are float64 (exact),
+Int64 and UInt64 columns int64 and uint64 fields, a Binary column an object column of
+``bytes``.  Int64, UInt64 and Binary entries are held in ``texts`` like Strings (a
+double cannot hold every 64-bit integer).  An all-Real recorder takes the same paths as before
 other types were supported (same bytes in the CSV).
 """
 
@@ -42,6 +50,21 @@ def _text(b: bytes) -> str:
     return b.decode("utf-8", "replace")
 
 
+#: column types whose values the recorders take from ``texts`` (the value vector holds 0.0 there)
+OBJECT_TYPES = frozenset({"String", "Binary", "Int64", "UInt64"})
+#: column types held as integral floats in the value vector
+_INTEGRAL = frozenset({"Integer", "Enumeration", "Int8", "UInt8", "Int16", "UInt16", "UInt32"})
+
+
+def _cell(t: str, v):
+    """The CSV cell of an object entry: a String's text, a Binary's ``0x`` hex, an integer."""
+    if t == "String":
+        return _text(v)
+    if t == "Binary":
+        return "0x" + bytes(v).hex()
+    return int(v) if v != b"" else 0  # never read (e.g. before the first get): 0
+
+
 def to_structured(rows: np.ndarray, names: Sequence[str]) -> np.ndarray:
     """View a (n, 1+len(names)) float array as a structured array with ``time`` first."""
     dtype = np.dtype([("time", np.float64)] + [(n, np.float64) for n in names])
@@ -58,9 +81,9 @@ def format_rows(block: np.ndarray, types: Sequence[str], strings: Sequence[Seque
     """
     if not len(block):
         return b""
-    integral = [j + 1 for j, t in enumerate(types) if t in ("Integer", "Enumeration")]
+    integral = [j + 1 for j, t in enumerate(types) if t in _INTEGRAL]
     boolean = [j + 1 for j, t in enumerate(types) if t == "Boolean"]
-    text_cols = [j + 1 for j, t in enumerate(types) if t == "String"]
+    text_cols = [(j + 1, t) for j, t in enumerate(types) if t in OBJECT_TYPES]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n", quoting=csv.QUOTE_NONNUMERIC)
     for row, texts in zip(block.tolist(), strings):
@@ -68,8 +91,8 @@ def format_rows(block: np.ndarray, types: Sequence[str], strings: Sequence[Seque
             row[j] = int(row[j])
         for j in boolean:
             row[j] = 1 if row[j] else 0  # fmi2True is 1; any other non-zero value is true too
-        for j, b in zip(text_cols, texts):
-            row[j] = _text(b)
+        for (j, t), b in zip(text_cols, texts):
+            row[j] = _cell(t, b)
         w.writerow(row)
     return buf.getvalue().encode("utf-8")
 
@@ -116,10 +139,10 @@ class Recorder:
         if len(self.types) != len(self.names):
             raise ValueError(f"{len(self.types)} types for {len(self.names)} columns")
         self.typed = any(t != "Real" for t in self.types)
-        #: entries of the value vector whose texts are recorded (String columns, in order)
-        self.text_entries = [int(i) for i, t in zip(self.columns, self.types) if t == "String"]
+        #: entries of the value vector whose texts are recorded (:data:`OBJECT_TYPES` columns, in order)
+        self.text_entries = [int(i) for i, t in zip(self.columns, self.types) if t in OBJECT_TYPES]
         if self.text_entries and texts is None:
-            raise ValueError("String columns need the texts list")
+            raise ValueError("String, Binary, Int64 and UInt64 columns need the texts list")
         self.texts = texts
         self.rows = 0  # rows recorded
 
@@ -161,21 +184,31 @@ class ArrayRecorder(Recorder):
     def result(self) -> np.ndarray:
         """Structured array of the rows recorded so far (a copy if the run stopped early).
 
-        Float64 fields, except an object field of ``str`` per String column."""
+        Float64 fields, except an object field of ``str`` per String column, of ``bytes`` per
+        Binary column, and int64/uint64 fields for Int64/UInt64 columns."""
         rows = self._rows if self.rows == len(self._rows) else self._rows[:self.rows].copy()
         if "Boolean" in self.types:  # 0/1 as in the CSV (an FMU may give any non-zero value for true)
             cols = [j + 1 for j, t in enumerate(self.types) if t == "Boolean"]
             rows[:, cols] = rows[:, cols] != 0
-        if "String" not in self.types:
+        if not self.text_entries:
             return to_structured(rows, self.names)
-        dtype = np.dtype([("time", np.float64)] + [(n, object if t == "String" else np.float64)
+        kind = {"String": object, "Binary": object, "Int64": np.int64, "UInt64": np.uint64}
+        dtype = np.dtype([("time", np.float64)] + [(n, kind.get(t, np.float64))
                                                     for n, t in zip(self.names, self.types)])
         out = np.zeros(self.rows, dtype=dtype)
         out["time"] = rows[:, 0]
         k = 0
         for j, (n, t) in enumerate(zip(self.names, self.types)):
-            if t == "String":
-                out[n] = [_text(r[k]) for r in self._texts[:self.rows]]
+            if t in OBJECT_TYPES:
+                cells = [r[k] for r in self._texts[:self.rows]]
+                if t == "String":
+                    out[n] = [_text(b) for b in cells]
+                elif t == "Binary":
+                    col = np.empty(len(cells), dtype=object)
+                    col[:] = [bytes(b) for b in cells]
+                    out[n] = col
+                else:
+                    out[n] = [0 if b == b"" else b for b in cells]
                 k += 1
             else:
                 out[n] = rows[:, j + 1]

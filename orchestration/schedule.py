@@ -42,8 +42,9 @@ zeros, nan iff some entry is nan or inf; the entry is located only then).
 
 Other FMI types (:class:`TypedIO`): every variable has one entry of the value vector.
 Integer, Enumeration and Boolean values are held there as floats (exact: 32-bit
-integers; a Boolean is the FMU's C int, 0 or 1); a String entry holds 0.0 there and its
-text (bytes) in the parallel list ``texts``.  Per FMU each type's outputs and inputs are contiguous blocks
+integers; a Boolean is the FMU's C int, 0 or 1), and so are FMI 3.0 Float32 and
+Int8..UInt32 values (exact in a double); a String, a Binary, an Int64 or a UInt64 entry
+holds 0.0 there and its value (bytes, or a Python int) in the parallel list ``texts``.  Per FMU each type's outputs and inputs are contiguous blocks
 after its Real ones, and each block is one ``fmi2Get/Set{Integer,Boolean,String}`` per
 step (Integer and Enumeration share ``fmi2GetInteger``), through a C buffer converted
 by one numpy copy.  An all-Real FMU has no such block: its plan keeps ``None`` there.
@@ -62,15 +63,17 @@ import numpy as np
 
 from .checks import CheckedSystem
 from .faults import FaultInjector
-from .fmi import CALL_TYPE, C_TYPE, CallHook, FmiCallError, Functions, Instance
+from .fmi import C_TYPE, C_TYPE3, FMI3_NAME, OBJECT_CALLS, CallHook, FmiCallError, Functions, Instance, call_type
 from .results import Recorder
 from .system import SystemFileError, SystemFileWarning, split_ref
 
 __all__ = ["Layout", "LoopStop", "Plan", "TypedIO", "build_layout", "build_plans", "first_non_finite",
            "gauss_seidel_order", "run_loop"]
 
-#: call types in the order of their blocks within a component's outputs and inputs
-_BLOCKS = ("Real", "Integer", "Boolean", "String")
+#: call types in the order of their blocks within a component's outputs and inputs (FMI 2.0 uses the
+#: first of them: Real, Integer, Boolean, String)
+_BLOCKS = ("Real", "Integer", "Boolean", "String", "Float32", "Int8", "UInt8", "Int16", "UInt16", "UInt32",
+           "Int64", "UInt64", "Enumeration", "Binary")
 
 log = logging.getLogger(__name__)
 
@@ -207,11 +210,12 @@ def build_layout(checked: CheckedSystem, order: Sequence[int]) -> Layout:
             return True  # every Real output (the finite check sees them all), every other one that feeds an input
         return key in wanted and key not in connected
 
-    reads = [tuple(v.name for b in _BLOCKS for v in c.md.modelVariables if CALL_TYPE.get(v.type) == b and read(c, v))
+    reads = [tuple(v.name for b in _BLOCKS for v in c.md.modelVariables
+                   if call_type(c.md.fmiVersion, v.type) == b and read(c, v))
              for c in checked.components]
     # inputs in connection order within each call type's block (sorted() is stable)
     ins = [sorted([(cn.dst_var, (cn.src, cn.src_var)) for cn in conns if cn.dst == c.name],
-                  key=lambda e, c=c: _BLOCKS.index(CALL_TYPE[c.variables[e[0]].type]))
+                  key=lambda e, c=c: _BLOCKS.index(call_type(c.md.fmiVersion, c.variables[e[0]].type)))
            for c in checked.components]
     names = [(c.name, nm) for c, rd in zip(checked.components, reads) for nm in rd]
     names += [(c.name, nm) for c, lst in zip(checked.components, ins) for nm, _ in lst]
@@ -227,15 +231,22 @@ def build_layout(checked: CheckedSystem, order: Sequence[int]) -> Layout:
     return Layout(tuple(names), tuple(reads), inputs, record_idx, late, types)
 
 
+_BYTE_PTR = ctypes.POINTER(ctypes.c_uint8)
+
+
 def _vr_array(vrs: Sequence[int]) -> ctypes.Array:
     return (ctypes.c_uint * len(vrs))(*vrs)
 
 
 class TypedIO:
-    """One FMU's non-Real blocks: at most one ``fmi2Get``/``fmi2Set`` per call type and step.
+    """One FMU's non-Real blocks: at most one ``fmi2Get``/``fmi2Set`` (``fmi3Get``/``fmi3Set``) per call type and step.
 
     A Boolean is held as the FMU gives it (FMI 2.0: fmi2True = 1); the recorders write
-    any non-zero value as 1.
+    any non-zero value as 1.  Call types of :data:`~ftcfmu.orchestration.fmi.OBJECT_CALLS`
+    (String, Binary, Int64, UInt64) are held in ``texts`` (bytes, or int: a double cannot
+    hold every 64-bit integer), the others in the value vector through a numpy view of the
+    C buffer.  An FMI 3.0 FMU's functions (``fns.version == 3``) take ``nValues`` after
+    the buffer; a Binary block also its size array.
 
     Parameters
     ----------
@@ -244,49 +255,62 @@ class TypedIO:
     fns : Functions
         Its raw functions (``fns.get[call type]``, ``fns.set[...]``).
     outs : sequence of (call type, value references, first entry)
-        Output blocks read into ``values[first:first + n]`` (Strings into ``texts``).
+        Output blocks read into ``values[first:first + n]`` (object types into ``texts``).
     ins : sequence of (call type, value references, first entry, source entries)
         Input blocks: gathered into ``values[first:first + n]`` (``texts``) from the sources, then set.
     values : numpy.ndarray
         The value vector.
-    texts : list of bytes
-        The String entries' texts, indexed like ``values``.
+    texts : list
+        The object entries (Strings, Binaries, 64-bit integers), indexed like ``values``.
     """
 
     def __init__(self, instance: Instance, fns: Functions, outs: Sequence[tuple], ins: Sequence[tuple],
                  values: np.ndarray, texts: list):
         self.instance, self.component, self.values, self.texts = instance, fns.component, values, texts
-        self.outs = [self._block(fns.get[ct], ct, vrs, first) for ct, vrs, first in outs]
-        # sources as a list for Strings (list indexing), an index array for numbers (one fancy index)
-        self.ins = [self._block(fns.set[ct], ct, vrs, first) + (list(src) if ct == "String" else
-                                                                 np.asarray(src, dtype=np.intp),)
+        self.fmi3 = fns.version == 3
+        self.outs = [self._block(fns.get[ct], ct, vrs, first, "Get") for ct, vrs, first in outs]
+        # sources as a list for objects (list indexing), an index array for numbers (one fancy index)
+        self.ins = [self._block(fns.set[ct], ct, vrs, first, "Set") + (list(src) if ct in OBJECT_CALLS else
+                                                                        np.asarray(src, dtype=np.intp),)
                     for ct, vrs, first, src in ins]
 
-    def _block(self, fn, ct: str, vrs: Sequence[int], first: int) -> tuple:
+    def _block(self, fn, ct: str, vrs: Sequence[int], first: int, op: str) -> tuple:
         n = len(vrs)
-        buf = (C_TYPE[ct] * n)()
-        view = None if ct == "String" else np.ctypeslib.as_array(buf)  # int32 view of the C buffer
-        return fn, ct, _vr_array(vrs), n, buf, view, first, self.values[first:first + n]
+        buf = ((C_TYPE3 if self.fmi3 else C_TYPE)[ct] * n)()
+        view = None if ct in OBJECT_CALLS else np.ctypeslib.as_array(buf)  # numeric view of the C buffer
+        vr = _vr_array(vrs)
+        c = self.component
+        if not self.fmi3:
+            args, name = (c, vr, n, buf), f"fmi2{op}{ct}"
+        elif ct == "Binary":
+            sizes = (ctypes.c_size_t * n)()
+            args, name = (c, vr, n, sizes, buf, n), f"fmi3{op}Binary"
+        else:
+            args, name = (c, vr, n, buf, n), f"fmi3{op}{FMI3_NAME.get(ct, ct)}"
+        return fn, name, args, ct, n, buf, view, first, self.values[first:first + n]
 
     def get(self) -> None:
-        """Read every non-Real output block into the value vector (Strings: copied into ``texts``)."""
-        texts, c = self.texts, self.component
-        for fn, ct, vr, n, buf, view, o0, dst in self.outs:
-            st = fn(c, vr, n, buf)
+        """Read every non-Real output block into the value vector (objects: copied into ``texts``)."""
+        texts = self.texts
+        for fn, name, args, ct, n, buf, view, o0, dst in self.outs:
+            st = fn(*args)
             if st:
-                self.instance.check(f"fmi2Get{ct}", st)
-            if view is None:
+                self.instance.check(name, st)
+            if view is not None:
+                dst[:] = view
+            elif ct == "Binary":
+                sizes = args[3]  # copied: the FMU's memory is valid only until its next call
+                texts[o0:o0 + n] = [ctypes.string_at(p, sizes[i]) if p else b"" for i, p in enumerate(buf)]
+            else:
                 got = buf[:]  # bytes copies: the FMU's pointers are valid only until its next call
-                if None in got:  # a NULL pointer: read as the empty string
+                if ct == "String" and None in got:  # a NULL pointer: read as the empty string
                     got = [b"" if v is None else v for v in got]
                 texts[o0:o0 + n] = got
-            else:
-                dst[:] = view
 
     def gather(self) -> None:
         """Copy every non-Real input block from its sources (no FMI call)."""
         values, texts = self.values, self.texts
-        for fn, ct, vr, n, buf, view, i0, dst, src in self.ins:
+        for fn, name, args, ct, n, buf, view, i0, dst, src in self.ins:
             if view is None:
                 texts[i0:i0 + n] = [texts[j] for j in src]
             else:
@@ -295,22 +319,32 @@ class TypedIO:
     def set(self) -> None:
         """Gather, then set every non-Real input block."""
         self.gather()
-        texts, c = self.texts, self.component
-        for fn, ct, vr, n, buf, view, i0, dst, src in self.ins:
-            if view is None:
-                buf[:] = texts[i0:i0 + n]  # the array keeps the bytes alive during the call
+        texts = self.texts
+        for fn, name, args, ct, n, buf, view, i0, dst, src in self.ins:
+            if view is not None:
+                view[:] = dst  # exact: values of the input's type, or a widening (checks' type rules)
+            elif ct == "Binary":
+                vals = texts[i0:i0 + n]
+                keep = [ctypes.create_string_buffer(b, len(b) or 1) for b in vals]
+                for i, (b, k) in enumerate(zip(vals, keep)):
+                    args[3][i] = len(b)
+                    buf[i] = ctypes.cast(k, _BYTE_PTR)
+                st = fn(*args)  # ``keep`` holds the bytes during the call
+                if st:
+                    self.instance.check(name, st)
+                continue
             else:
-                view[:] = dst  # exact: integer-valued floats (checks' type rules)
-            st = fn(c, vr, n, buf)
+                buf[:] = texts[i0:i0 + n]  # the array keeps the bytes alive during the call
+            st = fn(*args)
             if st:
-                self.instance.check(f"fmi2Set{ct}", st)
+                self.instance.check(name, st)
 
 
 def _blocks(layout: Layout, comp: str, entries: Sequence[str], c) -> list[tuple[str, list[str], int]]:
     """Consecutive runs of one call type among a component's entries: ``(call type, names, first entry)``."""
     runs: list[tuple[str, list[str], int]] = []
     for nm in entries:
-        ct = CALL_TYPE[c.variables[nm].type]
+        ct = call_type(c.md.fmiVersion, c.variables[nm].type)
         if runs and runs[-1][0] == ct:
             runs[-1][1].append(nm)
         else:
