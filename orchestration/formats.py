@@ -71,8 +71,15 @@ NS = {
 for _p, _u in NS.items():
     ET.register_namespace(_p, _u)
 
-#: the connector and parameter types of SSP 1.0 that the master reads and writes (not Binary)
-SSP_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
+#: the variable types whose connectors and parameters the master writes to an SSP (FMI 3.0 ones
+#: under the SSP 1.0 type of :data:`SSP_KIND`)
+SSP_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Float32", "Int8", "UInt8", "Int16",
+             "UInt16", "UInt32", "Int64", "UInt64", "Binary")
+#: FMI 3.0 type -> its SSP 1.0 element (ssc:/ssv:Real, Integer or Binary); the FMU's own model
+#: description gives the exact type back on import.  A 64-bit value beyond the 32-bit range in an
+#: ``ssv:Integer`` is an extension of SSP 1.0 (xs:int) that other tools may refuse.
+SSP_KIND = {"Float32": "Real", "Int8": "Integer", "UInt8": "Integer", "Int16": "Integer", "UInt16": "Integer",
+            "UInt32": "Integer", "Int64": "Integer", "UInt64": "Integer", "Binary": "Binary"}
 
 
 # ------------------------------------------------------------------ values
@@ -91,6 +98,8 @@ def format_value(value: Any) -> str:
         return str(int(value))
     if isinstance(value, str):
         return value
+    if isinstance(value, bytes):  # an FMI 3.0 Binary: hex digits (xs:hexBinary, as ssv:Binary holds it)
+        return value.hex()
     raise TypeError(f"not a scalar parameter value: {value!r}")
 
 
@@ -197,7 +206,7 @@ def write_ssp(path: Path, *, name: str, components: Sequence[Mapping[str, Any]],
         conns = ET.SubElement(el, _q("ssd:Connectors"))
         for cname, kind, vtype, *enum in comp["connectors"]:
             c = ET.SubElement(conns, _q("ssd:Connector"), {"name": cname, "kind": kind})
-            ET.SubElement(c, _q(f"ssc:{vtype}"), {"name": enum[0]} if enum else {})
+            ET.SubElement(c, _q(f"ssc:{SSP_KIND.get(vtype, vtype)}"), {"name": enum[0]} if enum else {})
         if comp["parameters"]:
             pbs = ET.SubElement(el, _q("ssd:ParameterBindings"))
             pb = ET.SubElement(pbs, _q("ssd:ParameterBinding"))
@@ -206,7 +215,7 @@ def write_ssp(path: Path, *, name: str, components: Sequence[Mapping[str, Any]],
             params = ET.SubElement(ps, _q("ssv:Parameters"))
             for pname, vtype, value in comp["parameters"]:
                 p = ET.SubElement(params, _q("ssv:Parameter"), {"name": pname})
-                ET.SubElement(p, _q(f"ssv:{vtype}"), {"value": format_value(value)})
+                ET.SubElement(p, _q(f"ssv:{SSP_KIND.get(vtype, vtype)}"), {"value": format_value(value)})
         if comp.get("step") is not None:  # multi-rate: the component's own step (libcosim reads the OSP hint)
             cstep = format_value(float(comp["step"]))
             canns = ET.SubElement(el, _q("ssd:Annotations"))
@@ -290,6 +299,8 @@ def _ssp_value(vtype: str, text: str | None, where: Path, comp: str, pname: str)
             if low in ("true", "1", "false", "0"):
                 return low in ("true", "1")
         elif vtype == "String":
+            return "" if text is None else text
+        elif vtype == "Binary":  # hex digits; the checks decode them for the FMU's Binary variable
             return "" if text is None else text
     except (TypeError, ValueError):
         pass

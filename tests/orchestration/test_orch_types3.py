@@ -22,6 +22,7 @@ import pytest
 from ftcfmu.orchestration.cli import main
 from ftcfmu.orchestration.master import Master, run
 from ftcfmu.orchestration.results import read_csv
+from ftcfmu.orchestration.ssp import export_ssp
 from ftcfmu.orchestration.system import System, SystemFileError
 from tests.fixtures.ftcfix_types3_build import build_types3
 
@@ -254,10 +255,19 @@ def test_clock_is_refused_naming_the_variable(fmu3, tmp_path, capsys):
     assert len(err) == 1 and "tick" in err[0] and "clocks are not supported" in err[0], err
 
 
-def test_toml_round_trip_keeps_fmi3_values(fmu3, tmp_path):
-    """The system file written and read back runs to the same bits (64-bit ints, hex Binary)."""
+@pytest.mark.parametrize("fmt", ["toml", "ssp"])
+def test_toml_and_ssp_round_trips_keep_fmi3_values(fmu3, tmp_path, fmt):
+    """The system written and read back runs to the same bits (Float32, 64-bit ints, hex Binary)."""
     s = chain(fmu3)
-    back = System.load(s.write_toml(tmp_path / "s.toml"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        path = s.write_toml(tmp_path / "s.toml") if fmt == "toml" else export_ssp(s, tmp_path / "s.ssp")
+        back = System.load(path)
+    if fmt == "ssp":  # SSP 1.0 types: Float32 -> ssv:Real, integers -> ssv:Integer, Binary -> ssv:Binary
+        with zipfile.ZipFile(path) as z:
+            ssd = z.read("SystemStructure.ssd").decode()
+        assert '<ssv:Binary value="00ff7f"' in ssd and f'<ssv:Integer value="{2**64 - 5}"' in ssd
+        assert '<ssc:Binary' in ssd and "Float32" not in ssd and "UInt64" not in ssd
     a, b = _run(s), _run(back)
     for name in a.dtype.names:
         assert a[name].tolist() == b[name].tolist(), name
