@@ -277,8 +277,9 @@ def _as_checked_types(md: ModelDescription, fmu: Path, where: str, comp_name: st
             raise SystemFileError(f"{fmu}: FMI 3.0 array variables are not supported (give each element "
                                   "its own scalar variable)", where, comp_name, v.name)
         if v.type == "Clock" or getattr(v, "clocks", None):
-            raise SystemFileError(f"{fmu}: FMI 3.0 clocks are not supported ({'a Clock variable' if v.type == 'Clock' else 'a clocked variable'}; "
-                                  "the master has no event mode)", where, comp_name, v.name)
+            what = "a Clock variable" if v.type == "Clock" else "a clocked variable"
+            raise SystemFileError(f"{fmu}: FMI 3.0 clocks are not supported ({what}; the master has no event "
+                                  "mode)", where, comp_name, v.name)
         v.type = _FMI3_RENAME.get(v.type, v.type)
 
 

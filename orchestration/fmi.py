@@ -17,7 +17,8 @@ FMI 3.0.  :class:`Instance3` is the same interface over fmpy's
 String, Binary, Int64 enumerations); its Float64 hot-path functions take the FMI 2.0
 argument lists of :class:`Functions`, so the Real loops do not know the version, while
 its typed ``get``/``set`` tables are the raw FMI 3.0 functions (``nValues``,
-:data:`C_TYPE3` elements) that :class:`~ftcfmu.orchestration.schedule.TypedIO` calls.  :func:`open_instance` picks the class from the model
+:data:`C_TYPE3` elements) that :class:`~ftcfmu.orchestration.schedule.TypedIO` calls.
+:func:`open_instance` picks the class from the model
 description's ``fmiVersion``.  FMI 3.0 log messages arrive formatted, with the
 instance's key as ``instanceEnvironment``.
 """
@@ -41,7 +42,8 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 from fmpy.fmi3 import (FMU3Slave, fmi3Boolean, fmi3Float64, fmi3InstanceEnvironment,
                        fmi3IntermediateUpdateCallback, fmi3LogMessageCallback, fmi3ValueReference)
 
-__all__ = ["CALL_TYPE", "CALL_TYPE3", "C_TYPE", "C_TYPE3", "OBJECT_CALLS", "STATUS", "call_type", "CallHook", "FmiCallError", "Functions", "Instance", "Instance3",
+__all__ = ["CALL_TYPE", "CALL_TYPE3", "C_TYPE", "C_TYPE3", "FMI3_NAME", "OBJECT_CALLS", "STATUS", "call_type",
+           "CallHook", "FmiCallError", "Functions", "Instance", "Instance3",
            "open_instance", "remove_unpacked", "unpack"]
 
 log = logging.getLogger(__name__)
@@ -415,7 +417,8 @@ class Instance3(Instance):
         raw = [set_real, get_real, do_step]
         # the typed blocks' raw functions, FMI 3.0 argument lists (TypedIO passes nValues); an
         # Enumeration shares fmi3GetInt64/fmi3SetInt64 with the Int64s (a block of its own)
-        tf = {n: f[n] for n in {f"fmi3{op}{FMI3_NAME.get(ct, ct)}" for ct in CALL_TYPE3.values() for op in ("Get", "Set")}}
+        tf = {n: f[n] for n in {f"fmi3{op}{FMI3_NAME.get(ct, ct)}" for ct in CALL_TYPE3.values()
+                                for op in ("Get", "Set")}}
         if hook is not None:
             raw = [hook(n, fn) for n, fn in zip(names, raw)]
             tf = {n: hook(n, fn) for n, fn in tf.items()}

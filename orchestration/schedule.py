@@ -44,7 +44,8 @@ Other FMI types (:class:`TypedIO`): every variable has one entry of the value ve
 Integer, Enumeration and Boolean values are held there as floats (exact: 32-bit
 integers; a Boolean is the FMU's C int, 0 or 1), and so are FMI 3.0 Float32 and
 Int8..UInt32 values (exact in a double); a String, a Binary, an Int64 or a UInt64 entry
-holds 0.0 there and its value (bytes, or a Python int) in the parallel list ``texts``.  Per FMU each type's outputs and inputs are contiguous blocks
+holds 0.0 there and its value (bytes, or a Python int) in the parallel list ``texts``.
+Per FMU each type's outputs and inputs are contiguous blocks
 after its Real ones, and each block is one ``fmi2Get/Set{Integer,Boolean,String}`` per
 step (Integer and Enumeration share ``fmi2GetInteger``), through a C buffer converted
 by one numpy copy.  An all-Real FMU has no such block: its plan keeps ``None`` there.

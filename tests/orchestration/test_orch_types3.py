@@ -118,10 +118,9 @@ def test_source_and_sink_match_fmpy_simulate_fmu(fmu3):
     for t in [*NUMERIC, "bool", "enum"]:
         want = ref[f"pn_{t}"]
         got = r[f"a.pn_{t}"]
-        if t in ("f32", "f64", "i64", "u64"):
-            assert want.dtype.kind == got.dtype.kind or t in ("f32",)
-            assert [float(x) if t.startswith("f") else int(x) for x in want] == got.tolist(), t
-        else:
+        if t.startswith("f"):  # fmpy's float32 column, widened: the same doubles
+            assert [float(x) for x in want] == got.tolist(), t
+        else:  # 64-bit ones compared as Python ints (exact)
             assert [int(x) for x in want] == [int(x) for x in got], t
     # b: fed by fmpy with a's recorded Float32/Int32/Boolean, its feedthrough outputs match the master's
     inp = np.zeros(N + 1, dtype=[("time", float), ("in_f32", np.float32), ("in_i32", np.int32),
