@@ -98,6 +98,8 @@ VENDOR_PREFIX3 = "ftcfmu_core3_"
 WRAPPER_SOURCE = FMUS_DIR / "wrapper" / "ftcfmu_fmi2.c"
 #: The FMI 3.0 counterpart (replaces pythonfmu3's binary in FMI 3.0 FMUs).
 WRAPPER3_SOURCE = FMUS_DIR / "wrapper" / "ftcfmu_fmi3.c"
+#: The Python run time both wrappers include (one owner); part of every wrapper's cache key.
+WRAPPER_SHARED = (FMUS_DIR / "wrapper" / "ftcfmu_python.h", FMUS_DIR / "wrapper" / "ftcfmu_slave.h")
 #: Compiler flags of the wrapper; no libpython at link time (it is dlopen'ed, see the source).
 WRAPPER_FLAGS = ("-shared", "-fPIC", "-O2", "-std=c11", "-fvisibility=hidden", "-Wall",
                  "-Wl,-z,defs")
@@ -173,7 +175,7 @@ def source_hash(script: Path, core_package: Path = CORE_DIR, fmi_version: str = 
     """SHA-256 over everything that determines the FMU built from ``script``.
 
     Covers the vendored sources, the slave script, this build module, the
-    wrapper source and the requested wrapper (:func:`wrapper_mode`); for FMI 3.0
+    wrapper source with its shared headers and the requested wrapper (:func:`wrapper_mode`); for FMI 3.0
     also ``fmi3_support.py`` (the FMI 2.0 hash is unchanged by it).
     """
     script = Path(script)
@@ -184,6 +186,7 @@ def source_hash(script: Path, core_package: Path = CORE_DIR, fmi_version: str = 
         items.append((f"wrapper:{wrapper_mode()}", WRAPPER_SOURCE))
     else:
         items.append((f"wrapper3:{wrapper_mode()}", WRAPPER3_SOURCE))
+    items += [(f"wrapper/{p.name}", p) for p in WRAPPER_SHARED]
     return _hash_files(items)
 
 
@@ -219,8 +222,9 @@ def compile_wrapper(cc: str | None = None, source: Path = WRAPPER_SOURCE) -> tup
     (Path or None, str)
         The library (None when no compiler is found or compilation fails) and
         a one-line description (the library's hash, or why there is none).
-        The cache key is the source, the flags and the compiler's version
-        line, so a changed source or compiler recompiles.
+        The cache key is the source, the shared headers it includes
+        (:data:`WRAPPER_SHARED`), the flags and the compiler's version line, so
+        a changed source, header or compiler recompiles.
     """
     if sys.platform != "linux":
         return None, f"no ftcfmu wrapper for platform {sys.platform!r} (pythonfmu's binary kept)"
@@ -234,6 +238,8 @@ def compile_wrapper(cc: str | None = None, source: Path = WRAPPER_SOURCE) -> tup
     except (OSError, subprocess.SubprocessError) as exc:
         return None, f"C compiler {cc_path} does not run ({exc}): pythonfmu's stock binary kept"
     h = hashlib.sha256(source.read_bytes())
+    for shared in WRAPPER_SHARED:
+        h.update(shared.read_bytes())
     h.update("\0".join([*WRAPPER_FLAGS, *WRAPPER_LIBS, *version]).encode())
     key = h.hexdigest()[:16]
     lib = _cache_dir() / f"{source.stem}_{key}.so"

@@ -21,20 +21,12 @@
  *   FMI 3.0 function is exported (hosts such as fmpy load them all) and returns
  *   fmi3Error with a log message.
  *
- * The Python run-time part (PY_FUNCS ... ensure_python, drain_log, find_class) is
- * ftcfmu_fmi2.c's, with the FMI 3.0 types and logger.
+ * The Python run-time part is shared with ftcfmu_fmi2.c: ftcfmu_python.h (libpython,
+ * C API, start-up) and ftcfmu_slave.h (logging, exceptions, the slave class, over this
+ * file's status type and logger).
  */
-#define _GNU_SOURCE
-#include <dlfcn.h>
-#include <pthread.h>
-#include <stdarg.h>
+#include "ftcfmu_python.h" /* the Python run time, shared with ftcfmu_fmi2.c */
 #include <stdbool.h>
-#include <stddef.h>
-#include <stdint.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include <sys/types.h>
 
 /* ------------------------------------------------------------------------- */
 /* FMI 3.0 types (as in the standard's fmi3PlatformTypes.h/fmi3FunctionTypes.h) */
@@ -59,76 +51,6 @@ typedef void (*fmi3UnlockPreemptionCallback)(void);
 #define EXPORT __attribute__((visibility("default")))
 
 /* ------------------------------------------------------------------------- */
-/* Python stable-ABI subset, resolved at run time                              */
-typedef struct _object PyObject;
-typedef ssize_t Py_ssize_t;
-typedef int PyGILState_STATE;
-typedef struct _ts PyThreadState;
-
-#define PY_FUNCS(X) \
-    X(int, Py_IsInitialized, (void)) \
-    X(void, Py_InitializeEx, (int)) \
-    X(PyThreadState *, PyEval_SaveThread, (void)) \
-    X(PyGILState_STATE, PyGILState_Ensure, (void)) \
-    X(void, PyGILState_Release, (PyGILState_STATE)) \
-    X(void, Py_IncRef, (PyObject *)) \
-    X(void, Py_DecRef, (PyObject *)) \
-    X(PyObject *, PyImport_ImportModule, (const char *)) \
-    X(PyObject *, PyObject_GetAttrString, (PyObject *, const char *)) \
-    X(int, PyObject_SetAttrString, (PyObject *, const char *, PyObject *)) \
-    X(PyObject *, PyObject_Call, (PyObject *, PyObject *, PyObject *)) \
-    X(PyObject *, PyObject_CallObject, (PyObject *, PyObject *)) \
-    X(PyObject *, PyObject_CallFunctionObjArgs, (PyObject *, ...)) \
-    X(int, PyObject_IsTrue, (PyObject *)) \
-    X(int, PyObject_IsInstance, (PyObject *, PyObject *)) \
-    X(int, PyObject_IsSubclass, (PyObject *, PyObject *)) \
-    X(PyObject *, PyObject_Str, (PyObject *)) \
-    X(int, PyObject_RichCompareBool, (PyObject *, PyObject *, int)) \
-    X(PyObject *, PyTuple_New, (Py_ssize_t)) \
-    X(PyObject *, PyDict_New, (void)) \
-    X(int, PyDict_SetItemString, (PyObject *, const char *, PyObject *)) \
-    X(int, PyDict_Next, (PyObject *, Py_ssize_t *, PyObject **, PyObject **)) \
-    X(PyObject *, PyList_New, (Py_ssize_t)) \
-    X(Py_ssize_t, PyList_Size, (PyObject *)) \
-    X(PyObject *, PyList_GetItem, (PyObject *, Py_ssize_t)) \
-    X(int, PyList_SetItem, (PyObject *, Py_ssize_t, PyObject *)) \
-    X(int, PyList_Insert, (PyObject *, Py_ssize_t, PyObject *)) \
-    X(int, PyList_SetSlice, (PyObject *, Py_ssize_t, Py_ssize_t, PyObject *)) \
-    X(Py_ssize_t, PySequence_Size, (PyObject *)) \
-    X(PyObject *, PySequence_GetItem, (PyObject *, Py_ssize_t)) \
-    X(int, PySequence_Contains, (PyObject *, PyObject *)) \
-    X(PyObject *, PyLong_FromLong, (long)) \
-    X(PyObject *, PyLong_FromUnsignedLong, (unsigned long)) \
-    X(long, PyLong_AsLong, (PyObject *)) \
-    X(PyObject *, PyFloat_FromDouble, (double)) \
-    X(double, PyFloat_AsDouble, (PyObject *)) \
-    X(PyObject *, PyBool_FromLong, (long)) \
-    X(PyObject *, PyUnicode_FromString, (const char *)) \
-    X(PyObject *, PyUnicode_AsUTF8String, (PyObject *)) \
-    X(PyObject *, PyBytes_FromStringAndSize, (const char *, Py_ssize_t)) \
-    X(int, PyBytes_AsStringAndSize, (PyObject *, char **, Py_ssize_t *)) \
-    X(PyObject *, PySys_GetObject, (const char *)) \
-    X(PyObject *, PyErr_Occurred, (void)) \
-    X(void, PyErr_Fetch, (PyObject **, PyObject **, PyObject **)) \
-    X(void, PyErr_NormalizeException, (PyObject **, PyObject **, PyObject **)) \
-    X(void, PyErr_Clear, (void))
-
-static struct {
-#define X(ret, name, args) ret(*name) args;
-    PY_FUNCS(X)
-#undef X
-    PyObject *None;
-    PyObject *Type; /* &PyType_Type */
-} py;
-
-/* Process-wide Python state: shared by all instances of this library copy. */
-static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;
-static int g_ready = 0;        /* py table filled and an initialized interpreter exists */
-static int g_instances = 0;
-static char g_error[2048];     /* why Python could not be made available (sticky) */
-
-
-/* ------------------------------------------------------------------------- */
 typedef struct {
     PyObject *obj; /* the pythonfmu3 state object */
 } State;
@@ -150,216 +72,21 @@ typedef struct {
 } Comp;
 
 /* ------------------------------------------------------------------------- */
-/* logging                                                                     */
-static int category_enabled(const Comp *c, const char *category)
+/* logging, exceptions, the slave class: ftcfmu_slave.h over these definitions */
+#define FTCFMU_STATUS fmi3Status
+#define FTCFMU_OK fmi3OK
+#define FTCFMU_ERROR fmi3Error
+#define FTCFMU_STATUS_MAX fmi3Fatal
+#define FTCFMU_SLAVE_PACKAGE "pythonfmu3"
+#define FTCFMU_SLAVE_MODULE "pythonfmu3.fmi3slave"
+#define FTCFMU_SLAVE_BASE "Fmi3SlaveBase"
+
+static void emit_log(const Comp *c, fmi3Status s, const char *category, const char *msg)
 {
-    if (!c->logging_on) return 0;
-    if (c->n_categories == 0) return 1;
-    for (size_t i = 0; i < c->n_categories; i++)
-        if (category && strcmp(c->categories[i], category) == 0) return 1;
-    return 0;
+    if (c->logger) c->logger(c->env, s, category, msg);
 }
 
-/* Errors and fatal errors are always reported; the rest only with debug logging on. */
-static void log_msg(const Comp *c, fmi3Status s, const char *category, const char *fmt, ...)
-{
-    char buf[4096];
-    va_list ap;
-    if (!c->logger) return;
-    if (s < fmi3Error && !category_enabled(c, category)) return;
-    va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
-    va_end(ap);
-    c->logger(c->env, s, category ? category : "logAll", buf);
-}
-
-static void drain_log(Comp *c)
-{
-    Py_ssize_t n;
-    if (!c->log_queue) return;
-    n = py.PyList_Size(c->log_queue);
-    if (n <= 0) {
-        if (n < 0) py.PyErr_Clear();
-        return;
-    }
-    for (Py_ssize_t i = 0; i < n; i++) {
-        PyObject *m = py.PyList_GetItem(c->log_queue, i); /* borrowed */
-        PyObject *st = py.PyObject_GetAttrString(m, "status");
-        PyObject *cat = py.PyObject_GetAttrString(m, "category");
-        PyObject *msg = py.PyObject_GetAttrString(m, "msg");
-        PyObject *cat_s = cat && cat != py.None ? py.PyObject_Str(cat) : NULL;
-        PyObject *msg_s = msg ? py.PyObject_Str(msg) : NULL;
-        PyObject *cat_b = cat_s ? py.PyUnicode_AsUTF8String(cat_s) : NULL;
-        PyObject *msg_b = msg_s ? py.PyUnicode_AsUTF8String(msg_s) : NULL;
-        char *cat_c = NULL, *msg_c = NULL;
-        Py_ssize_t len;
-        long status = st ? py.PyLong_AsLong(st) : fmi3Error;
-        if (cat_b) py.PyBytes_AsStringAndSize(cat_b, &cat_c, &len);
-        if (msg_b) py.PyBytes_AsStringAndSize(msg_b, &msg_c, &len);
-        if (py.PyErr_Occurred()) py.PyErr_Clear();
-        if (status < fmi3OK || status > fmi3Fatal) status = fmi3Error;
-        log_msg(c, (fmi3Status)status, cat_c, "%s", msg_c ? msg_c : "(unprintable log message)");
-        PyObject *objs[] = {st, cat, msg, cat_s, msg_s, cat_b, msg_b};
-        for (size_t j = 0; j < sizeof objs / sizeof objs[0]; j++)
-            if (objs[j]) py.Py_DecRef(objs[j]);
-    }
-    if (py.PyList_SetSlice(c->log_queue, 0, n, NULL) < 0) py.PyErr_Clear();
-}
-
-/* "Type: message" of the pending Python exception (cleared); GIL held. */
-static void fetch_exception(char *out, size_t size)
-{
-    PyObject *type = NULL, *value = NULL, *tb = NULL;
-    PyObject *name = NULL, *str = NULL, *nb = NULL, *sb = NULL;
-    char *n = NULL, *s = NULL;
-    Py_ssize_t len;
-    py.PyErr_Fetch(&type, &value, &tb);
-    if (!type) {
-        snprintf(out, size, "unknown error (no Python exception set)");
-        return;
-    }
-    py.PyErr_NormalizeException(&type, &value, &tb);
-    name = py.PyObject_GetAttrString(type, "__name__");
-    str = value ? py.PyObject_Str(value) : NULL;
-    nb = name ? py.PyUnicode_AsUTF8String(name) : NULL;
-    sb = str ? py.PyUnicode_AsUTF8String(str) : NULL;
-    if (nb) py.PyBytes_AsStringAndSize(nb, &n, &len);
-    if (sb) py.PyBytes_AsStringAndSize(sb, &s, &len);
-    snprintf(out, size, "%s: %s", n ? n : "exception", s ? s : "");
-    PyObject *objs[] = {type, value, tb, name, str, nb, sb};
-    for (size_t j = 0; j < sizeof objs / sizeof objs[0]; j++)
-        if (objs[j]) py.Py_DecRef(objs[j]);
-    py.PyErr_Clear();
-}
-
-/* Log the pending exception of a failed call `what`, after the slave's own messages. */
-static fmi3Status py_fail(Comp *c, const char *what)
-{
-    char exc[2048];
-    fetch_exception(exc, sizeof exc);
-    drain_log(c);
-    log_msg(c, fmi3Error, "logStatusError", "%s: Python exception in %s: %s", c->name, what, exc);
-    return fmi3Error;
-}
-
-/* ------------------------------------------------------------------------- */
-/* Python availability                                                         */
-static char *read_config(const char *resources, const char *key)
-{
-    /* resources/ftcfmu_python.txt: "key=value" lines, written by ftcfmu build */
-    char path[4096], line[8192];
-    size_t klen = strlen(key);
-    FILE *f;
-    snprintf(path, sizeof path, "%s/ftcfmu_python.txt", resources);
-    f = fopen(path, "r");
-    if (!f) return NULL;
-    while (fgets(line, sizeof line, f)) {
-        if (strncmp(line, key, klen) == 0 && line[klen] == '=') {
-            char *v = line + klen + 1;
-            v[strcspn(v, "\r\n")] = 0;
-            fclose(f);
-            return strdup(v);
-        }
-    }
-    fclose(f);
-    return NULL;
-}
-
-static int resolve(void *handle, const char *where)
-{
-#define X(ret, name, args) \
-    if (!(py.name = (ret(*) args)dlsym(handle, #name))) { \
-        snprintf(g_error, sizeof g_error, "%s lacks the Python C-API function " #name, where); \
-        return -1; \
-    }
-    PY_FUNCS(X)
-#undef X
-    py.None = (PyObject *)dlsym(handle, "_Py_NoneStruct");
-    py.Type = (PyObject *)dlsym(handle, "PyType_Type");
-    if (!py.None || !py.Type) {
-        snprintf(g_error, sizeof g_error, "%s lacks _Py_NoneStruct/PyType_Type", where);
-        return -1;
-    }
-    return 0;
-}
-
-/* Add the site directories (':'-separated) to sys.path with site.addsitedir; GIL held. */
-static int add_site_dirs(const char *dirs)
-{
-    PyObject *site = py.PyImport_ImportModule("site");
-    PyObject *add = site ? py.PyObject_GetAttrString(site, "addsitedir") : NULL;
-    int rc = add ? 0 : -1;
-    char *copy = strdup(dirs), *save = NULL;
-    for (char *d = strtok_r(copy, ":", &save); d && rc == 0; d = strtok_r(NULL, ":", &save)) {
-        PyObject *s = py.PyUnicode_FromString(d);
-        PyObject *r = s ? py.PyObject_CallFunctionObjArgs(add, s, NULL) : NULL;
-        if (!r) rc = -1;
-        if (r) py.Py_DecRef(r);
-        if (s) py.Py_DecRef(s);
-    }
-    free(copy);
-    if (add) py.Py_DecRef(add);
-    if (site) py.Py_DecRef(site);
-    return rc;
-}
-
-/* Make an initialized interpreter available (once per process and library copy).
- * Returns 0, or -1 with g_error set. */
-static int ensure_python(const char *resources)
-{
-    int rc = 0;
-    pthread_mutex_lock(&g_lock);
-    if (g_ready) goto done;
-    if (g_error[0]) { rc = -1; goto done; } /* a failed start-up is not retried */
-
-    /* 1. a Python already in the process (the host is Python, or another FMU loaded it) */
-    void *self = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
-    if (self && ((int (*)(void))self)()) {
-        if (resolve(RTLD_DEFAULT, "the host process") == 0) { g_ready = 1; goto done; }
-        rc = -1;
-        goto done;
-    }
-
-    /* 2. load and start the Python recorded at build time */
-    char *lib = getenv("FTCFMU_LIBPYTHON") ? strdup(getenv("FTCFMU_LIBPYTHON"))
-                                            : read_config(resources, "libpython");
-    char *sites = getenv("FTCFMU_PYTHONPATH") ? strdup(getenv("FTCFMU_PYTHONPATH"))
-                                               : read_config(resources, "sitepackages");
-    if (!lib || !*lib) {
-        snprintf(g_error, sizeof g_error,
-                 "no Python runtime: the host has no Python loaded and the FMU records no libpython "
-                 "(resources/ftcfmu_python.txt); set FTCFMU_LIBPYTHON to a libpython3.x.so of a Python "
-                 "with numpy and scipy, and FTCFMU_PYTHONPATH to its site-packages");
-        rc = -1;
-    } else {
-        void *h = dlopen(lib, RTLD_NOW | RTLD_GLOBAL);
-        if (!h) {
-            snprintf(g_error, sizeof g_error,
-                     "cannot load the Python runtime %s (%s); set FTCFMU_LIBPYTHON to the "
-                     "libpython3.x.so of a Python with numpy and scipy installed, and "
-                     "FTCFMU_PYTHONPATH to its site-packages", lib, dlerror());
-            rc = -1;
-        } else if (resolve(h, lib) != 0) {
-            rc = -1;
-        } else {
-            if (!py.Py_IsInitialized()) {
-                py.Py_InitializeEx(0); /* 0: leave the host's signal handlers alone */
-                if (sites && *sites && add_site_dirs(sites) != 0) {
-                    char exc[1024];
-                    fetch_exception(exc, sizeof exc);
-                    fprintf(stderr, "ftcfmu wrapper: adding site-packages %s failed: %s\n", sites, exc);
-                }
-                py.PyEval_SaveThread(); /* release the GIL; calls use PyGILState_Ensure */
-            }
-            g_ready = 1;
-        }
-    }
-    free(lib);
-    free(sites);
-done:
-    pthread_mutex_unlock(&g_lock);
-    return rc;
-}
+#include "ftcfmu_slave.h"
 
 /* ------------------------------------------------------------------------- */
 /* instance                                                                    */
@@ -378,41 +105,6 @@ static void drop_instance(Comp *c)
         if (*objs[j]) { py.Py_DecRef(*objs[j]); *objs[j] = NULL; }
 }
 
-/* The most derived Fmi3SlaveBase subclass defined in module `modname` (new ref) or NULL. */
-static PyObject *find_class(Comp *c, const char *modname)
-{
-    PyObject *mod = py.PyImport_ImportModule(modname), *base = NULL, *fmi3 = NULL, *dict = NULL;
-    PyObject *name = NULL, *best = NULL;
-    Py_ssize_t best_depth = -1, pos = 0;
-    PyObject *key, *val;
-    if (!mod) return NULL;
-    fmi3 = py.PyImport_ImportModule("pythonfmu3.fmi3slave");
-    base = fmi3 ? py.PyObject_GetAttrString(fmi3, "Fmi3SlaveBase") : NULL;
-    dict = base ? py.PyObject_GetAttrString(mod, "__dict__") : NULL;
-    name = dict ? py.PyUnicode_FromString(modname) : NULL;
-    while (name && py.PyDict_Next(dict, &pos, &key, &val)) {
-        if (py.PyObject_IsInstance(val, py.Type) != 1 || val == base) continue;
-        if (py.PyObject_IsSubclass(val, base) != 1) continue;
-        PyObject *m = py.PyObject_GetAttrString(val, "__module__");
-        int here = m && py.PyObject_RichCompareBool(m, name, 2 /* Py_EQ */) == 1;
-        if (m) py.Py_DecRef(m);
-        PyObject *mro = here ? py.PyObject_GetAttrString(val, "__mro__") : NULL;
-        Py_ssize_t depth = mro ? py.PySequence_Size(mro) : -1;
-        if (mro) py.Py_DecRef(mro);
-        if (py.PyErr_Occurred()) py.PyErr_Clear();
-        if (depth > best_depth) { best_depth = depth; best = val; }
-    }
-    if (best) py.Py_IncRef(best);
-    else if (name && !py.PyErr_Occurred())
-        log_msg(c, fmi3Error, "logStatusError", "%s: module %s defines no pythonfmu3 Fmi3SlaveBase subclass",
-                c->name, modname);
-    PyObject *objs[] = {mod, fmi3, base, dict, name};
-    for (size_t j = 0; j < sizeof objs / sizeof objs[0]; j++)
-        if (objs[j]) py.Py_DecRef(objs[j]);
-    return best;
-}
-
-/* (Re)create the Python slave object; GIL held. 0 or -1 (exception pending). */
 static int make_instance(Comp *c)
 {
     PyObject *args = py.PyTuple_New(0), *kw = py.PyDict_New();
@@ -445,24 +137,6 @@ out:
     if (args) py.Py_DecRef(args);
     if (kw) py.Py_DecRef(kw);
     return rc;
-}
-
-static char *uri_to_path(const char *uri)
-{
-    const char *p = uri ? uri : "";
-    if (strncmp(p, "file://", 7) == 0) p += 7;
-    else if (strncmp(p, "file:", 5) == 0) p += 5;
-    if (strncmp(p, "localhost/", 10) == 0) p += 9;
-    char *out = malloc(strlen(p) + 1), *o = out;
-    for (; *p; p++) {
-        unsigned int ch;
-        if (*p == '%' && p[1] && p[2] && sscanf(p + 1, "%2x", &ch) == 1) { *o++ = (char)ch; p += 2; }
-        else *o++ = *p;
-    }
-    *o = 0;
-    size_t n = strlen(out);
-    while (n > 1 && out[n - 1] == '/') out[--n] = 0;
-    return out;
 }
 
 static void free_comp(Comp *c)

@@ -1,0 +1,261 @@
+/*
+ * The Python run time shared by ftcfmu's FMI wrappers (ftcfmu_fmi2.c, ftcfmu_fmi3.c).
+ *
+ * One owner for what does not depend on the FMI version: the stable-ABI subset of the
+ * C API resolved with dlsym, the process-wide state, finding and starting the Python
+ * recorded at build time (resources/ftcfmu_python.txt; FTCFMU_LIBPYTHON and
+ * FTCFMU_PYTHONPATH override it), the pending exception as text and the resource URI
+ * as a path.  The design (no link-time libpython, never finalized, no destructor) is
+ * described in ftcfmu_fmi2.c's header.  Included once, first, by each wrapper (one
+ * translation unit per wrapper: every definition is static); ftcfmu_slave.h holds the
+ * part that needs the wrapper's instance type.
+ */
+#ifndef FTCFMU_PYTHON_H
+#define FTCFMU_PYTHON_H
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/types.h>
+
+/* ------------------------------------------------------------------------- */
+/* Python stable-ABI subset, resolved at run time                              */
+typedef struct _object PyObject;
+typedef ssize_t Py_ssize_t;
+typedef int PyGILState_STATE;
+typedef struct _ts PyThreadState;
+
+#define PY_FUNCS(X) \
+    X(int, Py_IsInitialized, (void)) \
+    X(void, Py_InitializeEx, (int)) \
+    X(PyThreadState *, PyEval_SaveThread, (void)) \
+    X(PyGILState_STATE, PyGILState_Ensure, (void)) \
+    X(void, PyGILState_Release, (PyGILState_STATE)) \
+    X(void, Py_IncRef, (PyObject *)) \
+    X(void, Py_DecRef, (PyObject *)) \
+    X(PyObject *, PyImport_ImportModule, (const char *)) \
+    X(PyObject *, PyObject_GetAttrString, (PyObject *, const char *)) \
+    X(int, PyObject_SetAttrString, (PyObject *, const char *, PyObject *)) \
+    X(PyObject *, PyObject_Call, (PyObject *, PyObject *, PyObject *)) \
+    X(PyObject *, PyObject_CallObject, (PyObject *, PyObject *)) \
+    X(PyObject *, PyObject_CallFunctionObjArgs, (PyObject *, ...)) \
+    X(int, PyObject_IsTrue, (PyObject *)) \
+    X(int, PyObject_IsInstance, (PyObject *, PyObject *)) \
+    X(int, PyObject_IsSubclass, (PyObject *, PyObject *)) \
+    X(PyObject *, PyObject_Str, (PyObject *)) \
+    X(int, PyObject_RichCompareBool, (PyObject *, PyObject *, int)) \
+    X(PyObject *, PyTuple_New, (Py_ssize_t)) \
+    X(PyObject *, PyDict_New, (void)) \
+    X(int, PyDict_SetItemString, (PyObject *, const char *, PyObject *)) \
+    X(int, PyDict_Next, (PyObject *, Py_ssize_t *, PyObject **, PyObject **)) \
+    X(PyObject *, PyList_New, (Py_ssize_t)) \
+    X(Py_ssize_t, PyList_Size, (PyObject *)) \
+    X(PyObject *, PyList_GetItem, (PyObject *, Py_ssize_t)) \
+    X(int, PyList_SetItem, (PyObject *, Py_ssize_t, PyObject *)) \
+    X(int, PyList_Insert, (PyObject *, Py_ssize_t, PyObject *)) \
+    X(int, PyList_SetSlice, (PyObject *, Py_ssize_t, Py_ssize_t, PyObject *)) \
+    X(Py_ssize_t, PySequence_Size, (PyObject *)) \
+    X(PyObject *, PySequence_GetItem, (PyObject *, Py_ssize_t)) \
+    X(int, PySequence_Contains, (PyObject *, PyObject *)) \
+    X(PyObject *, PyLong_FromLong, (long)) \
+    X(PyObject *, PyLong_FromUnsignedLong, (unsigned long)) \
+    X(long, PyLong_AsLong, (PyObject *)) \
+    X(void *, PyLong_AsVoidPtr, (PyObject *)) \
+    X(PyObject *, PyFloat_FromDouble, (double)) \
+    X(double, PyFloat_AsDouble, (PyObject *)) \
+    X(PyObject *, PyBool_FromLong, (long)) \
+    X(PyObject *, PyUnicode_FromString, (const char *)) \
+    X(PyObject *, PyUnicode_AsUTF8String, (PyObject *)) \
+    X(PyObject *, PyBytes_FromStringAndSize, (const char *, Py_ssize_t)) \
+    X(int, PyBytes_AsStringAndSize, (PyObject *, char **, Py_ssize_t *)) \
+    X(PyObject *, PySys_GetObject, (const char *)) \
+    X(PyObject *, PyErr_Occurred, (void)) \
+    X(void, PyErr_Fetch, (PyObject **, PyObject **, PyObject **)) \
+    X(void, PyErr_NormalizeException, (PyObject **, PyObject **, PyObject **)) \
+    X(void, PyErr_Clear, (void))
+
+static struct {
+#define X(ret, name, args) ret(*name) args;
+    PY_FUNCS(X)
+#undef X
+    PyObject *None;
+    PyObject *Type; /* &PyType_Type */
+} py;
+
+/* Process-wide Python state: shared by all instances of this library copy. */
+static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;
+static int g_ready = 0;        /* py table filled and an initialized interpreter exists */
+static int g_instances = 0;
+static char g_error[2048];     /* why Python could not be made available (sticky) */
+/* "Type: message" of the pending Python exception (cleared); GIL held. */
+static void fetch_exception(char *out, size_t size)
+{
+    PyObject *type = NULL, *value = NULL, *tb = NULL;
+    PyObject *name = NULL, *str = NULL, *nb = NULL, *sb = NULL;
+    char *n = NULL, *s = NULL;
+    Py_ssize_t len;
+    py.PyErr_Fetch(&type, &value, &tb);
+    if (!type) {
+        snprintf(out, size, "unknown error (no Python exception set)");
+        return;
+    }
+    py.PyErr_NormalizeException(&type, &value, &tb);
+    name = py.PyObject_GetAttrString(type, "__name__");
+    str = value ? py.PyObject_Str(value) : NULL;
+    nb = name ? py.PyUnicode_AsUTF8String(name) : NULL;
+    sb = str ? py.PyUnicode_AsUTF8String(str) : NULL;
+    if (nb) py.PyBytes_AsStringAndSize(nb, &n, &len);
+    if (sb) py.PyBytes_AsStringAndSize(sb, &s, &len);
+    snprintf(out, size, "%s: %s", n ? n : "exception", s ? s : "");
+    PyObject *objs[] = {type, value, tb, name, str, nb, sb};
+    for (size_t j = 0; j < sizeof objs / sizeof objs[0]; j++)
+        if (objs[j]) py.Py_DecRef(objs[j]);
+    py.PyErr_Clear();
+}
+
+
+/* ------------------------------------------------------------------------- */
+/* Python availability                                                         */
+static char *read_config(const char *resources, const char *key)
+{
+    /* resources/ftcfmu_python.txt: "key=value" lines, written by ftcfmu build */
+    char path[4096], line[8192];
+    size_t klen = strlen(key);
+    FILE *f;
+    snprintf(path, sizeof path, "%s/ftcfmu_python.txt", resources);
+    f = fopen(path, "r");
+    if (!f) return NULL;
+    while (fgets(line, sizeof line, f)) {
+        if (strncmp(line, key, klen) == 0 && line[klen] == '=') {
+            char *v = line + klen + 1;
+            v[strcspn(v, "\r\n")] = 0;
+            fclose(f);
+            return strdup(v);
+        }
+    }
+    fclose(f);
+    return NULL;
+}
+
+static int resolve(void *handle, const char *where)
+{
+#define X(ret, name, args) \
+    if (!(py.name = (ret(*) args)dlsym(handle, #name))) { \
+        snprintf(g_error, sizeof g_error, "%s lacks the Python C-API function " #name, where); \
+        return -1; \
+    }
+    PY_FUNCS(X)
+#undef X
+    py.None = (PyObject *)dlsym(handle, "_Py_NoneStruct");
+    py.Type = (PyObject *)dlsym(handle, "PyType_Type");
+    if (!py.None || !py.Type) {
+        snprintf(g_error, sizeof g_error, "%s lacks _Py_NoneStruct/PyType_Type", where);
+        return -1;
+    }
+    return 0;
+}
+
+/* Add the site directories (':'-separated) to sys.path with site.addsitedir; GIL held. */
+static int add_site_dirs(const char *dirs)
+{
+    PyObject *site = py.PyImport_ImportModule("site");
+    PyObject *add = site ? py.PyObject_GetAttrString(site, "addsitedir") : NULL;
+    int rc = add ? 0 : -1;
+    char *copy = strdup(dirs), *save = NULL;
+    for (char *d = strtok_r(copy, ":", &save); d && rc == 0; d = strtok_r(NULL, ":", &save)) {
+        PyObject *s = py.PyUnicode_FromString(d);
+        PyObject *r = s ? py.PyObject_CallFunctionObjArgs(add, s, NULL) : NULL;
+        if (!r) rc = -1;
+        if (r) py.Py_DecRef(r);
+        if (s) py.Py_DecRef(s);
+    }
+    free(copy);
+    if (add) py.Py_DecRef(add);
+    if (site) py.Py_DecRef(site);
+    return rc;
+}
+
+/* Make an initialized interpreter available (once per process and library copy).
+ * Returns 0, or -1 with g_error set. */
+static int ensure_python(const char *resources)
+{
+    int rc = 0;
+    pthread_mutex_lock(&g_lock);
+    if (g_ready) goto done;
+    if (g_error[0]) { rc = -1; goto done; } /* a failed start-up is not retried */
+
+    /* 1. a Python already in the process (the host is Python, or another FMU loaded it) */
+    void *self = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    if (self && ((int (*)(void))self)()) {
+        if (resolve(RTLD_DEFAULT, "the host process") == 0) { g_ready = 1; goto done; }
+        rc = -1;
+        goto done;
+    }
+
+    /* 2. load and start the Python recorded at build time */
+    char *lib = getenv("FTCFMU_LIBPYTHON") ? strdup(getenv("FTCFMU_LIBPYTHON"))
+                                            : read_config(resources, "libpython");
+    char *sites = getenv("FTCFMU_PYTHONPATH") ? strdup(getenv("FTCFMU_PYTHONPATH"))
+                                               : read_config(resources, "sitepackages");
+    if (!lib || !*lib) {
+        snprintf(g_error, sizeof g_error,
+                 "no Python runtime: the host has no Python loaded and the FMU records no libpython "
+                 "(resources/ftcfmu_python.txt); set FTCFMU_LIBPYTHON to a libpython3.x.so of a Python "
+                 "with numpy and scipy, and FTCFMU_PYTHONPATH to its site-packages");
+        rc = -1;
+    } else {
+        void *h = dlopen(lib, RTLD_NOW | RTLD_GLOBAL);
+        if (!h) {
+            snprintf(g_error, sizeof g_error,
+                     "cannot load the Python runtime %s (%s); set FTCFMU_LIBPYTHON to the "
+                     "libpython3.x.so of a Python with numpy and scipy installed, and "
+                     "FTCFMU_PYTHONPATH to its site-packages", lib, dlerror());
+            rc = -1;
+        } else if (resolve(h, lib) != 0) {
+            rc = -1;
+        } else {
+            if (!py.Py_IsInitialized()) {
+                py.Py_InitializeEx(0); /* 0: leave the host's signal handlers alone */
+                if (sites && *sites && add_site_dirs(sites) != 0) {
+                    char exc[1024];
+                    fetch_exception(exc, sizeof exc);
+                    fprintf(stderr, "ftcfmu wrapper: adding site-packages %s failed: %s\n", sites, exc);
+                }
+                py.PyEval_SaveThread(); /* release the GIL; calls use PyGILState_Ensure */
+            }
+            g_ready = 1;
+        }
+    }
+    free(lib);
+    free(sites);
+done:
+    pthread_mutex_unlock(&g_lock);
+    return rc;
+}
+
+/* The local path of a resource URI (file:, file://, file://localhost/; %XX decoded). */
+static char *uri_to_path(const char *uri)
+{
+    const char *p = uri ? uri : "";
+    if (strncmp(p, "file://", 7) == 0) p += 7;
+    else if (strncmp(p, "file:", 5) == 0) p += 5;
+    if (strncmp(p, "localhost/", 10) == 0) p += 9;
+    char *out = malloc(strlen(p) + 1), *o = out;
+    for (; *p; p++) {
+        unsigned int ch;
+        if (*p == '%' && p[1] && p[2] && sscanf(p + 1, "%2x", &ch) == 1) { *o++ = (char)ch; p += 2; }
+        else *o++ = *p;
+    }
+    *o = 0;
+    size_t n = strlen(out);
+    while (n > 1 && out[n - 1] == '/') out[--n] = 0;
+    return out;
+}
+
+
+#endif /* FTCFMU_PYTHON_H */
