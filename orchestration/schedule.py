@@ -62,7 +62,7 @@ import numpy as np
 
 from .checks import CheckedSystem
 from .faults import FaultInjector
-from .fmi import CALL_TYPE, C_TYPE, CallHook, FmiCallError, Functions, Instance
+from .fmi import CALL_TYPE, C_TYPE, CallHook, FmiCallError, Functions, Instance, Instance3
 from .results import Recorder
 from .system import SystemFileError, SystemFileWarning, split_ref
 
@@ -231,6 +231,18 @@ def _vr_array(vrs: Sequence[int]) -> ctypes.Array:
     return (ctypes.c_uint * len(vrs))(*vrs)
 
 
+#: FMI 3.0 type names of the loop's call types (as :class:`~ftcfmu.orchestration.fmi.Instance3` maps them).
+_FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Enumeration": "Int64", "Boolean": "Boolean",
+              "String": "String"}
+
+
+def _call_name(inst: Instance, op: str, call_type: str = "") -> str:
+    """The failed call's name in ``inst``'s FMI version (error path only): ``fmi2GetReal``, ``fmi3GetFloat64``."""
+    if isinstance(inst, Instance3):
+        return f"fmi3{op}{_FMI3_TYPE.get(call_type, call_type)}"
+    return f"fmi2{op}{call_type}"
+
+
 class TypedIO:
     """One FMU's non-Real blocks: at most one ``fmi2Get``/``fmi2Set`` per call type and step.
 
@@ -274,7 +286,7 @@ class TypedIO:
         for fn, ct, vr, n, buf, view, o0, dst in self.outs:
             st = fn(c, vr, n, buf)
             if st:
-                self.instance.check(f"fmi2Get{ct}", st)
+                self.instance.check(_call_name(self.instance, "Get", ct), st)
             if view is None:
                 got = buf[:]  # bytes copies: the FMU's pointers are valid only until its next call
                 if None in got:  # a NULL pointer: read as the empty string
@@ -303,7 +315,7 @@ class TypedIO:
                 view[:] = dst  # exact: integer-valued floats (checks' type rules)
             st = fn(c, vr, n, buf)
             if st:
-                self.instance.check(f"fmi2Set{ct}", st)
+                self.instance.check(_call_name(self.instance, "Set", ct), st)
 
 
 def _blocks(layout: Layout, comp: str, entries: Sequence[str], c) -> list[tuple[str, list[str], int]]:
@@ -500,13 +512,13 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
                         fa(values, k)
                     st = set_real(c, in_vr, n_in, in_ptr)
                     if st:
-                        inst.check("fmi2SetReal", st)
+                        inst.check(_call_name(inst, "Set", "Real"), st)
                 if tset is not None:
                     tset()
                 if ft:
                     st = get_real(c, out_vr, n_out, out_ptr)
                     if st:
-                        inst.check("fmi2GetReal", st)
+                        inst.check(_call_name(inst, "Get", "Real"), st)
                     if tget is not None:
                         tget()
             for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst, fa, tset in again:
@@ -516,7 +528,7 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
                         fa(values, k)
                     st = set_real(c, in_vr, n_in, in_ptr)
                     if st:
-                        inst.check("fmi2SetReal", st)
+                        inst.check(_call_name(inst, "Set", "Real"), st)
                 if tset is not None:
                     tset()
             record(t, values)
@@ -533,12 +545,12 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
             for c, do_step, hc, inst in step:
                 st = do_step(c, t, hc, 1)
                 if st:
-                    inst.check("fmi2DoStep", st)
+                    inst.check(_call_name(inst, "DoStep"), st)
             # a slow component's outputs are read only when its step ends: no look-ahead
             for c, get_real, out_vr, n_out, out_ptr, inst, tget in read:
                 st = get_real(c, out_vr, n_out, out_ptr)
                 if st:
-                    inst.check("fmi2GetReal", st)
+                    inst.check(_call_name(inst, "Get", "Real"), st)
                 if tget is not None:
                     tget()
     except FmiCallError as e:
@@ -576,17 +588,17 @@ def _jacobi(plans, values, t0, h, n, recorder, stop, fault_of, ms, tick) -> None
                         fa(values, k)
                     st = set_real(c, in_vr, n_in, in_ptr)
                     if st:
-                        inst.check("fmi2SetReal", st)
+                        inst.check(_call_name(inst, "Set", "Real"), st)
                 if tset is not None:
                     tset()
             for c, do_step, hc, inst in step:
                 st = do_step(c, t, hc, 1)
                 if st:
-                    inst.check("fmi2DoStep", st)
+                    inst.check(_call_name(inst, "DoStep"), st)
             for c, get_real, out_vr, n_out, out_ptr, inst, tget in read:
                 st = get_real(c, out_vr, n_out, out_ptr)
                 if st:
-                    inst.check("fmi2GetReal", st)
+                    inst.check(_call_name(inst, "Get", "Real"), st)
                 if tget is not None:
                     tget()
             t = t0 + (k + 1) * h

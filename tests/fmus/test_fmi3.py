@@ -22,7 +22,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from ftcfmu.orchestration.checks import check_system
-from ftcfmu.orchestration.master import SimulationError, run
+from ftcfmu.orchestration.master import Master, SimulationError, run
 from ftcfmu.orchestration.scenario import Scenario, scenario_system
 from ftcfmu.orchestration.ssp import export_ssp
 from ftcfmu.orchestration.system import System, SystemFileError
@@ -275,3 +275,23 @@ def test_cli_build_fmi_version_3(tmp_path):
         assert read_model_description(str(tmp_path / "b" / f"{name}.fmu")).fmiVersion == "3.0"
     p = _cli("run", "--system", str(tmp_path / "none.toml"), "--fmi-version", "3", cwd=tmp_path)
     assert p.returncode == 2 and "--fmi-version" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_fmi3_step_failure_names_the_fmi3_call(built_fmus, built_fmus3):
+    """A failed step of an FMI 3.0 instance is reported as its own call, fmi3DoStep (not fmi2DoStep).
+
+    The real fmi3DoStep runs; a call hook turns its status into fmi3Error (3) from t = 0.5 on.
+    """
+    base = scenario_system(Scenario(stop=1.0), "accommodated", next(iter(built_fmus.values())).parent,
+                           threshold=1e-6)
+    mixed = base.with_component("plant", fmu=built_fmus3["VtolPlant"])
+
+    def hook(name, fn):
+        if name != "fmi3DoStep":
+            return fn
+        return lambda c, t, h, nsp: fn(c, t, h, nsp) or (3 if t >= 0.5 else 0)
+
+    with pytest.raises(SimulationError) as ei:
+        Master(mixed).run(hook=hook)
+    assert ei.value.component == "plant" and ei.value.call == "fmi3DoStep"
+    assert ei.value.time == pytest.approx(0.5, abs=1e-12)
