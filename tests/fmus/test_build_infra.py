@@ -330,3 +330,21 @@ def test_stock_binary_when_requested_or_no_compiler(tmp_path, monkeypatch, env):
         assert "resources/ftcfmu_python.txt" not in z.namelist()
     assert validate_fmu(str(fmu)) == []
     # not run here: the stock wrapper's unload hook is the exit-crash of issue 16
+
+
+def test_edit_of_shared_wrapper_header_recompiles_both_wrappers(tmp_path, monkeypatch):
+    """The wrappers include ftcfmu_python.h/ftcfmu_slave.h: an edit there is a new cache key for both."""
+    from ftcfmu.fmus import build
+    src = tmp_path / "wrapper"
+    shutil.copytree(Path(build.WRAPPER_SOURCE).parent, src)
+    monkeypatch.setenv("FTCFMU_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(build, "WRAPPER_SHARED", tuple(src / p.name for p in build.WRAPPER_SHARED))
+    sources = (src / build.WRAPPER_SOURCE.name, src / build.WRAPPER3_SOURCE.name)
+    before = [build.compile_wrapper(source=s)[0] for s in sources]
+    for header in build.WRAPPER_SHARED:
+        with open(src / header.name, "a") as f:
+            f.write("\n/* edited */\n")
+        after = [build.compile_wrapper(source=s)[0] for s in sources]
+        assert all(a is not None and a.is_file() for a in after)
+        assert all(a != b for a, b in zip(after, before)), header.name
+        before = after
