@@ -74,10 +74,6 @@ typedef struct {
 
 /* ------------------------------------------------------------------------- */
 typedef struct {
-    PyObject *obj; /* the pythonfmu state object (a dict) */
-} State;
-
-typedef struct {
     char *name;
     char *resources;
     fmi2CallbackFunctions cb;
@@ -676,107 +672,10 @@ EXPORT fmi2Status fmi2CancelStep(fmi2Component comp)
 }
 
 /* ------------------------------------------------------------------------- */
-/* FMU state: a State box around pythonfmu's state object (pointer kept on update) */
-static fmi2Status get_state(Comp *c, fmi2FMUstate *state)
-{
-    PyObject *r;
-    if (call_method(c, "_get_fmu_state", NULL, NULL, NULL, &r) != fmi2OK) return fmi2Error;
-    State *s = *state;
-    if (s) {
-        if (s->obj) py.Py_DecRef(s->obj);
-    } else {
-        s = calloc(1, sizeof *s);
-        *state = s;
-    }
-    s->obj = r;
-    return fmi2OK;
-}
-
-static fmi2Status set_state(Comp *c, fmi2FMUstate state)
-{
-    State *s = state;
-    if (!s || !s->obj) {
-        log_msg(c, fmi2Error, "logStatusError", "%s: fmi2SetFMUstate with a NULL state", c->name);
-        return fmi2Error;
-    }
-    py.Py_IncRef(s->obj);
-    return call_method(c, "_set_fmu_state", s->obj, NULL, NULL, NULL);
-}
-
-static fmi2Status free_state(Comp *c, fmi2FMUstate *state)
-{
-    (void)c;
-    State *s = state ? *state : NULL;
-    if (s) {
-        if (s->obj) py.Py_DecRef(s->obj);
-        free(s);
-        *state = NULL;
-    }
-    return fmi2OK;
-}
-
-/* bytes of the state (new ref) via the class's _fmu_state_to_bytes */
-static PyObject *state_bytes(Comp *c, fmi2FMUstate state)
-{
-    State *s = state;
-    PyObject *f = py.PyObject_GetAttrString(c->cls, "_fmu_state_to_bytes");
-    PyObject *b = f && s && s->obj ? py.PyObject_CallFunctionObjArgs(f, s->obj, NULL) : NULL;
-    if (f) py.Py_DecRef(f);
-    return b;
-}
-
-static fmi2Status state_size(Comp *c, fmi2FMUstate state, size_t *size)
-{
-    PyObject *b = state_bytes(c, state);
-    char *p;
-    Py_ssize_t n;
-    if (!b || py.PyBytes_AsStringAndSize(b, &p, &n) != 0) {
-        if (b) py.Py_DecRef(b);
-        return py_fail(c, "_fmu_state_to_bytes");
-    }
-    *size = (size_t)n;
-    py.Py_DecRef(b);
-    return fmi2OK;
-}
-
-static fmi2Status serialize(Comp *c, fmi2FMUstate state, fmi2Byte out[], size_t size)
-{
-    PyObject *b = state_bytes(c, state);
-    char *p;
-    Py_ssize_t n;
-    if (!b || py.PyBytes_AsStringAndSize(b, &p, &n) != 0) {
-        if (b) py.Py_DecRef(b);
-        return py_fail(c, "_fmu_state_to_bytes");
-    }
-    if ((size_t)n > size) {
-        py.Py_DecRef(b);
-        log_msg(c, fmi2Error, "logStatusError", "%s: serialized state needs %zd bytes, buffer has %zu",
-                c->name, n, size);
-        return fmi2Error;
-    }
-    memcpy(out, p, (size_t)n);
-    py.Py_DecRef(b);
-    return fmi2OK;
-}
-
-static fmi2Status deserialize(Comp *c, const fmi2Byte in[], size_t size, fmi2FMUstate *state)
-{
-    PyObject *f = py.PyObject_GetAttrString(c->cls, "_fmu_state_from_bytes");
-    PyObject *b = py.PyBytes_FromStringAndSize(in, (Py_ssize_t)size);
-    PyObject *r = f && b ? py.PyObject_CallFunctionObjArgs(f, b, NULL) : NULL;
-    if (f) py.Py_DecRef(f);
-    if (b) py.Py_DecRef(b);
-    if (!r) return py_fail(c, "_fmu_state_from_bytes");
-    State *s = *state;
-    if (s) {
-        if (s->obj) py.Py_DecRef(s->obj);
-    } else {
-        s = calloc(1, sizeof *s);
-        *state = s;
-    }
-    s->obj = r;
-    return fmi2OK;
-}
+/* FMU state: ftcfmu_state.h over these definitions */
+#define FTCFMU_CALL(c, method, arg, result) call_method(c, method, arg, NULL, NULL, result)
+#define FTCFMU_SET_STATE_NAME "fmi2SetFMUstate"
+#include "ftcfmu_state.h"
 
 EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { GIL_CALL(get_state(c, s)); }
 EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { GIL_CALL(set_state(c, s)); }

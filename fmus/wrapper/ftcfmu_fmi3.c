@@ -52,10 +52,6 @@ typedef void (*fmi3UnlockPreemptionCallback)(void);
 
 /* ------------------------------------------------------------------------- */
 typedef struct {
-    PyObject *obj; /* the pythonfmu3 state object */
-} State;
-
-typedef struct {
     char *name;
     char *resources;
     fmi3InstanceEnvironment env;
@@ -562,107 +558,10 @@ EXPORT fmi3Status fmi3DoStep(fmi3Instance comp, fmi3Float64 currentCommunication
 }
 
 /* ------------------------------------------------------------------------- */
-/* FMU state: a State box around pythonfmu3's state object                     */
-static fmi3Status get_state(Comp *c, fmi3FMUState *state)
-{
-    PyObject *r;
-    if (call_method(c, "_get_fmu_state", NULL, NULL, &r) != fmi3OK) return fmi3Error;
-    State *s = *state;
-    if (s) {
-        if (s->obj) py.Py_DecRef(s->obj);
-    } else {
-        s = calloc(1, sizeof *s);
-        *state = s;
-    }
-    s->obj = r;
-    return fmi3OK;
-}
-
-static fmi3Status set_state(Comp *c, fmi3FMUState state)
-{
-    State *s = state;
-    if (!s || !s->obj) {
-        log_msg(c, fmi3Error, "logStatusError", "%s: fmi3SetFMUState with a NULL state", c->name);
-        return fmi3Error;
-    }
-    py.Py_IncRef(s->obj);
-    return call_method(c, "_set_fmu_state", s->obj, NULL, NULL);
-}
-
-static fmi3Status free_state(Comp *c, fmi3FMUState *state)
-{
-    (void)c;
-    State *s = state ? *state : NULL;
-    if (s) {
-        if (s->obj) py.Py_DecRef(s->obj);
-        free(s);
-        *state = NULL;
-    }
-    return fmi3OK;
-}
-
-/* bytes of the state (new ref) via the class's _fmu_state_to_bytes */
-static PyObject *state_bytes(Comp *c, fmi3FMUState state)
-{
-    State *s = state;
-    PyObject *f = py.PyObject_GetAttrString(c->cls, "_fmu_state_to_bytes");
-    PyObject *b = f && s && s->obj ? py.PyObject_CallFunctionObjArgs(f, s->obj, NULL) : NULL;
-    if (f) py.Py_DecRef(f);
-    return b;
-}
-
-static fmi3Status state_size(Comp *c, fmi3FMUState state, size_t *size)
-{
-    PyObject *b = state_bytes(c, state);
-    char *p;
-    Py_ssize_t n;
-    if (!b || py.PyBytes_AsStringAndSize(b, &p, &n) != 0) {
-        if (b) py.Py_DecRef(b);
-        return py_fail(c, "_fmu_state_to_bytes");
-    }
-    *size = (size_t)n;
-    py.Py_DecRef(b);
-    return fmi3OK;
-}
-
-static fmi3Status serialize(Comp *c, fmi3FMUState state, fmi3Byte out[], size_t size)
-{
-    PyObject *b = state_bytes(c, state);
-    char *p;
-    Py_ssize_t n;
-    if (!b || py.PyBytes_AsStringAndSize(b, &p, &n) != 0) {
-        if (b) py.Py_DecRef(b);
-        return py_fail(c, "_fmu_state_to_bytes");
-    }
-    if ((size_t)n > size) {
-        py.Py_DecRef(b);
-        log_msg(c, fmi3Error, "logStatusError", "%s: serialized state needs %zd bytes, buffer has %zu",
-                c->name, n, size);
-        return fmi3Error;
-    }
-    memcpy(out, p, (size_t)n);
-    py.Py_DecRef(b);
-    return fmi3OK;
-}
-
-static fmi3Status deserialize(Comp *c, const fmi3Byte in[], size_t size, fmi3FMUState *state)
-{
-    PyObject *f = py.PyObject_GetAttrString(c->cls, "_fmu_state_from_bytes");
-    PyObject *b = py.PyBytes_FromStringAndSize((const char *)in, (Py_ssize_t)size);
-    PyObject *r = f && b ? py.PyObject_CallFunctionObjArgs(f, b, NULL) : NULL;
-    if (f) py.Py_DecRef(f);
-    if (b) py.Py_DecRef(b);
-    if (!r) return py_fail(c, "_fmu_state_from_bytes");
-    State *s = *state;
-    if (s) {
-        if (s->obj) py.Py_DecRef(s->obj);
-    } else {
-        s = calloc(1, sizeof *s);
-        *state = s;
-    }
-    s->obj = r;
-    return fmi3OK;
-}
+/* FMU state: ftcfmu_state.h over these definitions */
+#define FTCFMU_CALL(c, method, arg, result) call_method(c, method, arg, NULL, result)
+#define FTCFMU_SET_STATE_NAME "fmi3SetFMUState"
+#include "ftcfmu_state.h"
 
 EXPORT fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *s) { GIL_CALL(get_state(c, s)); }
 EXPORT fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState s) { GIL_CALL(set_state(c, s)); }

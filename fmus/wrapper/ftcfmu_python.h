@@ -8,7 +8,7 @@
  * as a path.  The design (no link-time libpython, never finalized, no destructor) is
  * described in ftcfmu_fmi2.c's header.  Included once, first, by each wrapper (one
  * translation unit per wrapper: every definition is static); ftcfmu_slave.h holds the
- * part that needs the wrapper's instance type.
+ * part that needs the wrapper's instance type, ftcfmu_state.h the FMU state.
  */
 #ifndef FTCFMU_PYTHON_H
 #define FTCFMU_PYTHON_H
