@@ -16,10 +16,9 @@ typedef struct {
     PyObject *obj; /* the pythonfmu state object */
 } State;
 
-static FTCFMU_STATUS get_state(Comp *c, void **state)
+/* Put the state object r (a new reference, taken) in *state's box, made on first use. */
+static void box_state(void **state, PyObject *r)
 {
-    PyObject *r;
-    if (FTCFMU_CALL(c, "_get_fmu_state", NULL, &r) != FTCFMU_OK) return FTCFMU_ERROR;
     State *s = *state;
     if (s) {
         if (s->obj) py.Py_DecRef(s->obj);
@@ -28,6 +27,13 @@ static FTCFMU_STATUS get_state(Comp *c, void **state)
         *state = s;
     }
     s->obj = r;
+}
+
+static FTCFMU_STATUS get_state(Comp *c, void **state)
+{
+    PyObject *r;
+    if (FTCFMU_CALL(c, "_get_fmu_state", NULL, &r) != FTCFMU_OK) return FTCFMU_ERROR;
+    box_state(state, r);
     return FTCFMU_OK;
 }
 
@@ -106,14 +112,7 @@ static FTCFMU_STATUS deserialize(Comp *c, const void *in, size_t size, void **st
     if (f) py.Py_DecRef(f);
     if (b) py.Py_DecRef(b);
     if (!r) return py_fail(c, "_fmu_state_from_bytes");
-    State *s = *state;
-    if (s) {
-        if (s->obj) py.Py_DecRef(s->obj);
-    } else {
-        s = calloc(1, sizeof *s);
-        *state = s;
-    }
-    s->obj = r;
+    box_state(state, r);
     return FTCFMU_OK;
 }
 
