@@ -64,7 +64,7 @@ import numpy as np
 
 from .checks import CheckedSystem
 from .faults import FaultInjector
-from .fmi import C_TYPE, C_TYPE3, FMI3_NAME, OBJECT_CALLS, CallHook, FmiCallError, Functions, Instance, call_type
+from .fmi import C_TYPE, C_TYPE3, FMI3_NAME, OBJECT_CALLS, CallHook, FmiCallError, Functions, Instance, Instance3, call_type
 from .results import Recorder
 from .system import SystemFileError, SystemFileWarning, split_ref
 
@@ -237,6 +237,13 @@ _BYTE_PTR = ctypes.POINTER(ctypes.c_uint8)
 
 def _vr_array(vrs: Sequence[int]) -> ctypes.Array:
     return (ctypes.c_uint * len(vrs))(*vrs)
+
+
+def _call_name(inst: Instance, op: str, call_type: str = "") -> str:
+    """The failed call's name in ``inst``'s FMI version (error path only): ``fmi2GetReal``, ``fmi3GetFloat64``."""
+    if isinstance(inst, Instance3):
+        return f"fmi3{op}{FMI3_NAME.get(call_type, call_type)}"
+    return f"fmi2{op}{call_type}"
 
 
 class TypedIO:
@@ -535,13 +542,13 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
                         fa(values, k)
                     st = set_real(c, in_vr, n_in, in_ptr)
                     if st:
-                        inst.check("fmi2SetReal", st)
+                        inst.check(_call_name(inst, "Set", "Real"), st)
                 if tset is not None:
                     tset()
                 if ft:
                     st = get_real(c, out_vr, n_out, out_ptr)
                     if st:
-                        inst.check("fmi2GetReal", st)
+                        inst.check(_call_name(inst, "Get", "Real"), st)
                     if tget is not None:
                         tget()
             for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst, fa, tset in again:
@@ -551,7 +558,7 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
                         fa(values, k)
                     st = set_real(c, in_vr, n_in, in_ptr)
                     if st:
-                        inst.check("fmi2SetReal", st)
+                        inst.check(_call_name(inst, "Set", "Real"), st)
                 if tset is not None:
                     tset()
             record(t, values)
@@ -568,12 +575,12 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
             for c, do_step, hc, inst in step:
                 st = do_step(c, t, hc, 1)
                 if st:
-                    inst.check("fmi2DoStep", st)
+                    inst.check(_call_name(inst, "DoStep"), st)
             # a slow component's outputs are read only when its step ends: no look-ahead
             for c, get_real, out_vr, n_out, out_ptr, inst, tget in read:
                 st = get_real(c, out_vr, n_out, out_ptr)
                 if st:
-                    inst.check("fmi2GetReal", st)
+                    inst.check(_call_name(inst, "Get", "Real"), st)
                 if tget is not None:
                     tget()
     except FmiCallError as e:
@@ -611,17 +618,17 @@ def _jacobi(plans, values, t0, h, n, recorder, stop, fault_of, ms, tick) -> None
                         fa(values, k)
                     st = set_real(c, in_vr, n_in, in_ptr)
                     if st:
-                        inst.check("fmi2SetReal", st)
+                        inst.check(_call_name(inst, "Set", "Real"), st)
                 if tset is not None:
                     tset()
             for c, do_step, hc, inst in step:
                 st = do_step(c, t, hc, 1)
                 if st:
-                    inst.check("fmi2DoStep", st)
+                    inst.check(_call_name(inst, "DoStep"), st)
             for c, get_real, out_vr, n_out, out_ptr, inst, tget in read:
                 st = get_real(c, out_vr, n_out, out_ptr)
                 if st:
-                    inst.check("fmi2GetReal", st)
+                    inst.check(_call_name(inst, "Get", "Real"), st)
                 if tget is not None:
                     tget()
             t = t0 + (k + 1) * h
