@@ -84,7 +84,7 @@ def main(argv=None) -> int:
                 best = min(best, time.perf_counter() - t)
         print(f"libcosimpy wall / step  : {best / n * 1e6:9.2f} us  (incl. load and per-step "
               f"last-value reads of {len(names)} variables from Python)")
-        print(f"libcosimpy / our master : {best / n / wall:9.2f} x  (target >= 3)")
+        print(f"libcosimpy / our master : {best / n / wall:9.2f} x  (target >= 5)")
     if args.cli:
         _cli_path(args.system, m)
     if args.memory:

@@ -545,6 +545,18 @@ _MD_ORDER = ("CoSimulation", "ModelExchange", "UnitDefinitions", "TypeDefinition
              "ModelStructure")
 
 
+def _write_unit_definitions(root: ET.Element, units: dict[str, str]) -> None:
+    """Replace ``UnitDefinitions`` by one ``Unit`` (with its SI ``BaseUnit``) per unit used (FMI 2.0 and 3.0)."""
+    for old in root.findall("UnitDefinitions"):
+        root.remove(old)
+    if units:
+        ud = ET.Element("UnitDefinitions")
+        for unit in sorted(set(units.values())):
+            u = ET.SubElement(ud, "Unit", name=unit)
+            ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNITS[unit].items()})
+        _insert_ordered(root, ud)
+
+
 def _insert_ordered(root: ET.Element, elem: ET.Element) -> None:
     rank = _MD_ORDER.index(elem.tag)
     for i, child in enumerate(list(root)):
@@ -579,14 +591,7 @@ def _patch_xml(xml: bytes, registry: dict, *, info: dict, model_name: str | None
         if real is None:
             raise FmuBuildError(f"{where}: variable {name!r} has a unit but is not Real")
         real.set("unit", unit)
-    for old in root.findall("UnitDefinitions"):
-        root.remove(old)
-    if units:
-        ud = ET.Element("UnitDefinitions")
-        for unit in sorted(set(units.values())):
-            u = ET.SubElement(ud, "Unit", name=unit)
-            ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNITS[unit].items()})
-        _insert_ordered(root, ud)
+    _write_unit_definitions(root, units)
 
     # model structure
     deps: dict[str, list[str] | None] = registry.get("depends_on", {})
@@ -653,14 +658,7 @@ def _patch_xml3(xml: bytes, registry: dict, *, info: dict, model_name: str | Non
         if by_name[name].tag != "Float64":
             raise FmuBuildError(f"{where}: variable {name!r} has a unit but is not Float64")
         by_name[name].set("unit", unit)
-    for old in root.findall("UnitDefinitions"):
-        root.remove(old)
-    if units:
-        ud = ET.Element("UnitDefinitions")
-        for unit in sorted(set(units.values())):
-            u = ET.SubElement(ud, "Unit", name=unit)
-            ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNITS[unit].items()})
-        _insert_ordered(root, ud)
+    _write_unit_definitions(root, units)
 
     deps: dict[str, list[str] | None] = registry.get("depends_on", {})
     for old in root.findall("ModelStructure"):

@@ -181,6 +181,8 @@ class Instance:
         Folder the FMU was unpacked into (see :func:`unpack`).
     """
 
+    _FREE_CALL = "fmi2FreeInstance"
+
     def __init__(self, name: str, guid: str, model_identifier: str, unzip_dir: Path):
         self.name = name
         self.messages: deque[str] = deque(maxlen=200)
@@ -286,13 +288,13 @@ class Instance:
                          set={ct: raw[f"fmi2Set{ct}"] for ct in ("Real", "Integer", "Boolean", "String")})
 
     def free(self) -> None:
-        """Free the instance and unload its library (skipped after fmi2Fatal, as FMI 2.0 requires)."""
+        """Free the instance and unload its library (skipped after a fatal status, as FMI 2.0 and 3.0 require)."""
         try:
             if self.instantiated and not self.fatal:
                 try:
                     self._slave.freeInstance()
                 except Exception:  # pragma: no cover
-                    log.warning("fmi2FreeInstance failed for %s", self.name)
+                    log.warning("%s failed for %s", self._FREE_CALL, self.name)
         finally:
             self.instantiated = False
             _buffers.pop(self._key, None)
@@ -320,6 +322,8 @@ class Instance3(Instance):
     Same interface as :class:`Instance`; ``vtype`` names are the checked system's
     (``Real`` for Float64, ``Integer`` for Int32, see :mod:`~ftcfmu.orchestration.checks`).
     """
+
+    _FREE_CALL = "fmi3FreeInstance"
 
     @staticmethod
     def _fmi3(vtype: str) -> str:
@@ -425,18 +429,6 @@ class Instance3(Instance):
         get = {ct: tf[f"fmi3Get{FMI3_NAME.get(ct, ct)}"] for ct in CALL_TYPE3.values()}
         put = {ct: tf[f"fmi3Set{FMI3_NAME.get(ct, ct)}"] for ct in CALL_TYPE3.values()}
         return Functions(self._slave.component, *raw, get=get, set=put, version=3)
-
-    def free(self) -> None:
-        """Free the instance (skipped after fmi3Fatal, as after fmi2Fatal)."""
-        try:
-            if self.instantiated and not self.fatal:
-                try:
-                    self._slave.freeInstance()
-                except Exception:  # pragma: no cover
-                    log.warning("fmi3FreeInstance failed for %s", self.name)
-        finally:
-            self.instantiated = False
-            _buffers.pop(self._key, None)
 
 
 def open_instance(name: str, md: Any, unzip_dir: Path) -> Instance:
