@@ -73,7 +73,7 @@ import numpy as np
 
 from .layout import Layout
 from .lti import LTISystem, ModelError, zoh
-from .robust import MismatchBound
+from .robust import MAX_UNCERTAINTY, MismatchBound
 from .uio import UIODesign, design_bank, design_full_uio
 
 __all__ = ["DiagnoserConfig", "Diagnoser", "DiagnosisOutputs", "ESTIMATORS", "ESTIMATOR_CODES",
@@ -232,10 +232,10 @@ class DiagnoserConfig:
             (self.gamma_batch >= self.h, f"gamma_batch = {self.gamma_batch} must be >= h = {self.h}"),
             (bool(np.all(np.isfinite(np.asarray(self.noise_std, float)) & (np.asarray(self.noise_std, float) >= 0))),
              f"noise_std = {self.noise_std} must be finite and >= 0"),
-            (np.isfinite(self.model_uncertainty_A) and self.model_uncertainty_A >= 0,
-             f"model_uncertainty_A = {self.model_uncertainty_A} must be finite and >= 0"),
-            (np.isfinite(self.model_uncertainty_B) and self.model_uncertainty_B >= 0,
-             f"model_uncertainty_B = {self.model_uncertainty_B} must be finite and >= 0"),
+            (0 <= self.model_uncertainty_A < MAX_UNCERTAINTY,
+             f"model_uncertainty_A = {self.model_uncertainty_A} must be in [0, {MAX_UNCERTAINTY:g})"),
+            (0 <= self.model_uncertainty_B < MAX_UNCERTAINTY,
+             f"model_uncertainty_B = {self.model_uncertainty_B} must be in [0, {MAX_UNCERTAINTY:g})"),
             (np.all(np.isfinite(np.asarray(self.noise_bound, float)) & (np.asarray(self.noise_bound, float) >= 0)),
              f"noise_bound = {self.noise_bound} must be finite and >= 0"),
         ]

@@ -46,6 +46,9 @@ __all__ = ["MismatchBound", "uncertainty_bounds", "draw_plant", "CURVATURE_MARGI
 
 #: Relative margin on the chord bound of |x| over a step (the intra-step bulge, module docstring).
 CURVATURE_MARGIN = 1e-3
+#: a relative elementwise bound must stay below this: at 100 % an entry of A or B may vanish or change
+#: sign, i.e. there is no model left to decouple with
+MAX_UNCERTAINTY = 1.0
 
 
 def uncertainty_bounds(rho: float, rho_A: float | None = None, rho_B: float | None = None) -> tuple[float, float]:

@@ -225,11 +225,12 @@ def _run_case_study(args: argparse.Namespace) -> int:
         raise CliError("--allow-external-sources: only with --system")
     sc = scenario_from_args(args)
     sc.validate()
-    out = _writable_dir(Path(args.out), "--out")
     from .progress import RunProgress
 
     version = args.fmi_version or "2"
     fmu_dir = Path(args.fmu_dir or ("fmus" if version == "2" else "fmus/fmi3"))
+    _writable_dir(fmu_dir, "--fmu-dir")  # the FMUs are built there when stale
+    out = _writable_dir(Path(args.out), "--out")
     summary = run_case_study(sc, out, fmu_dir, fmi_version=version, progress=RunProgress(quiet=args.quiet))
     print(format_table(summary))
     print(f"\nresults in {out}/: {', '.join(v + '.csv' for v in VARIANTS)}, fig3..fig8 PNG, summary.json")

@@ -19,6 +19,7 @@ from ftcfmu.components.diagnosis import CALIBRATION_FACTOR, ESTIMATOR_CODES, SAM
 from ftcfmu.components.lti import ModelError
 from ftcfmu.components.pim import ACTIVATION_CODES, ActivationConfig
 from ftcfmu.components.plant import ActuatorFault
+from ftcfmu.components.robust import MAX_UNCERTAINTY
 from ftcfmu.components.thresholds import DEFAULT_FALSE_ALARMS_PER_HOUR
 
 from .system import Component, Connection, Experiment, System, SystemFileError
@@ -155,6 +156,10 @@ class Scenario:
                   "model_uncertainty", "model_mismatch"):
             if not (getattr(self, k) >= 0):
                 raise ScenarioError(f"{k} = {getattr(self, k)} must be >= 0")
+        for k in ("model_uncertainty", "model_mismatch"):
+            if not getattr(self, k) < MAX_UNCERTAINTY:
+                raise ScenarioError(f"--{k.replace('_', '-')} = {getattr(self, k)} must be < {MAX_UNCERTAINTY:g} "
+                                    "(a relative bound on A and B)")
         if self.threshold is not None and not (self.threshold >= 0):
             raise ScenarioError(f"threshold = {self.threshold} must be >= 0")
         if self.threshold_mode is not None and self.threshold_mode not in THRESHOLD_MODES:

@@ -349,9 +349,9 @@ class System:
                 raise SystemFileError(f"step = {c.step!r} is not an integer multiple of experiment.step = "
                                       f"{exp.step!r} (ratio {ratio:.12g})", self.source, c.name)
             if exp.n_steps % m:
-                raise SystemFileError(f"step = {c.step!r} ({m} experiment steps) does not divide the run: "
+                raise SystemFileError(f"step = {c.step!r} ({m:.6g} experiment steps) does not divide the run: "
                                       f"(stop - start) / experiment.step = {exp.n_steps} steps is not a "
-                                      f"multiple of {m}", self.source, c.name)
+                                      f"multiple of {m:.6g}", self.source, c.name)
             out.append(m)
         return tuple(out)
 

@@ -219,6 +219,9 @@ def test_sequential_faults_each_detected_estimated_accommodated(tmp_path):
     (["--actuator", "3"], "unknown actuator 3"),
     (["--estimator", "magic"], "estimator 'magic'"),
     (["--noise-std", "1e-3", "--tau-gamma", "0"], "--tau-gamma 0.0 must be > 0 for the residual estimator"),
+    (["--model-uncertainty", "1e300"], "--model-uncertainty = 1e+300 must be < 1"),
+    (["--model-uncertainty", "nan"], "--model-uncertainty = nan must be finite"),
+    (["--controller-step", "1e300"], "experiment steps) does not divide the run"),
 ])
 def test_bad_values_fail_before_any_fmu_runs(tmp_path, args, message):
     p = _cli("run", "--out", str(tmp_path / "out"), "--fmu-dir", str(tmp_path / "fmus"), *args, cwd=tmp_path)
@@ -226,6 +229,18 @@ def test_bad_values_fail_before_any_fmu_runs(tmp_path, args, message):
     lines = [ln for ln in p.stderr.strip().splitlines() if ln]
     assert len(lines) == 1 and message in lines[0], p.stderr
     assert not (tmp_path / "fmus").exists() and not (tmp_path / "out").exists()
+
+
+def test_fmu_dir_that_is_a_file_is_a_one_line_error(tmp_path):
+    """``--fmu-dir`` naming a file (or a path under one) fails before any build or run, FMI 2.0 and 3.0."""
+    (tmp_path / "afile").write_text("keep me")
+    for version in ("2", "3"):
+        for fmu_dir in ("afile", "afile/sub"):
+            p = _cli("run", "--out", str(tmp_path / "out"), "--fmu-dir", fmu_dir, "--fmi-version", version,
+                     cwd=tmp_path)
+            lines = [ln for ln in p.stderr.strip().splitlines() if ln]
+            assert p.returncode == 2 and len(lines) == 1 and "--fmu-dir" in lines[0], p.stderr
+    assert (tmp_path / "afile").read_text() == "keep me" and not (tmp_path / "out").exists()
 
 
 def test_written_system_file_loads_back_identical(tmp_path):
