@@ -662,8 +662,9 @@ class Diagnoser:
                     xa = x[a]
                     bv[a] += xa * rj
                     for b in range(d):
-                        J[a * d + b] += xa * x[b]
-                        J2[a * d + b] += xa * x[b]
+                        v = xa * x[b]
+                        J[a * d + b] += v
+                        J2[a * d + b] += v
             J_all[i * dd:(i + 1) * dd], J2_all[i * dd:(i + 1) * dd], b_all[i * d:(i + 1) * d] = J, J2, bv
             n_all[i] += 1.0
             if n_all[i] < d:

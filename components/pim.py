@@ -135,12 +135,12 @@ class PimDesign:
         return self.stable and all(0.0 <= g < 1.0 for g in gamma)  # a nan fails the range
 
     def refusal(self, gamma: np.ndarray) -> str | None:
-        """Why eq. (25) must not be applied for ``gamma`` (None: it may)."""
+        """Why eq. (25) must not be applied for ``gamma`` (None: it may, see :meth:`admits`)."""
+        if self.admits(np.asarray(gamma, float).tolist()):
+            return None
         if not (gamma.min() >= 0 and gamma.max() < 1):
             return f"gamma = {np.asarray(gamma).tolist()} outside [0, 1)"
-        if not self.stable:
-            return f"A - B(I - Gamma)K_r unstable: max Re(eig) = {self.eigenvalues.real.max():.4g}"
-        return None
+        return f"A - B(I - Gamma)K_r unstable: max Re(eig) = {self.eigenvalues.real.max():.4g}"
 
     def reconfigure(self, gamma: np.ndarray) -> Reconfiguration:
         """Eq. (25) with the modified-PIM stability check, by rescaling the nominal gains."""

@@ -495,8 +495,7 @@ class FtcSlave(Fmi2Slave):
         if self._buf is None:
             return super().get_real(vrs)
         if self._stale:
-            self.refresh_outputs()
-            self._stale = False
+            self._ftcfmu_refresh()
         idx, _ = self._plan(vrs)
         return super().get_real(vrs) if idx is None else self._buf[idx].tolist()
 
@@ -547,8 +546,7 @@ class FtcSlave(Fmi2Slave):
         """``fmi2DoStep`` for the wrapper: the step, then the outputs a read right after it sees."""
         ok = self.do_step(current_time, step_size)
         if ok:
-            self.refresh_outputs()  # same inputs as the read that follows, unless inputs are set first
-            self._flags[0] = 0
+            self._ftcfmu_refresh()  # same inputs as the read that follows, unless inputs are set first
         return ok
 
     # -- shared checks -------------------------------------------------------

@@ -26,6 +26,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .campaign_metrics import parse_row
+from .report import _g
 
 __all__ = ["FIGURES", "readme_table", "write_report"]
 
@@ -213,13 +214,8 @@ def write_report(out: Path) -> Path:
 
 
 def _num(x: float | None, digits: int = 2, scale: float = 1.0) -> str:
-    """``digits`` significant digits (small numbers as ``7.4e-3``), ``none`` for a missing number."""
-    if x is None:
-        return "none"
-    x *= scale
-    if x != 0 and not 1e-2 <= abs(x) < 1e4:
-        return np.format_float_scientific(x, precision=digits - 1, trim="-", exp_digits=1)
-    return f"{x:.{digits}g}"
+    """:func:`~ftcfmu.orchestration.report._g` (the README's number style) of ``x * scale``."""
+    return _g(None if x is None else x * scale, digits)
 
 
 def _level_key(level: str) -> tuple:

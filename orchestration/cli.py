@@ -185,6 +185,17 @@ def _writable_dir(path: Path, option: str) -> Path:
     return path
 
 
+def _usable_dir(path: Path, option: str) -> None:
+    """``path`` is a directory or can become one: no part of it is a file (nothing is created)."""
+    if path.exists() and not path.is_dir():
+        raise CliError(f"{option} {path}: exists and is not a directory")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise CliError(f"{option} {path}: a part of the path is a file, not a directory")
+            break
+
+
 def _writable_file(path: Path, option: str) -> Path:
     if path.is_dir():
         raise CliError(f"{option} {path}: is a directory (give a file name)")
@@ -229,7 +240,7 @@ def _run_case_study(args: argparse.Namespace) -> int:
 
     version = args.fmi_version or "2"
     fmu_dir = Path(args.fmu_dir or ("fmus" if version == "2" else "fmus/fmi3"))
-    _writable_dir(fmu_dir, "--fmu-dir")  # the FMUs are built there when stale
+    _usable_dir(fmu_dir, "--fmu-dir")  # the FMUs are built there when stale (created then, not now)
     out = _writable_dir(Path(args.out), "--out")
     summary = run_case_study(sc, out, fmu_dir, fmi_version=version, progress=RunProgress(quiet=args.quiet))
     print(format_table(summary))

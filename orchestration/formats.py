@@ -71,10 +71,6 @@ NS = {
 for _p, _u in NS.items():
     ET.register_namespace(_p, _u)
 
-#: the variable types whose connectors and parameters the master writes to an SSP (FMI 3.0 ones
-#: under the SSP 1.0 type of :data:`SSP_KIND`)
-SSP_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Float32", "Int8", "UInt8", "Int16",
-             "UInt16", "UInt32", "Int64", "UInt64", "Binary")
 #: FMI 3.0 type -> its SSP 1.0 element (ssc:/ssv:Real, Integer or Binary); the FMU's own model
 #: description gives the exact type back on import.  A 64-bit value beyond the 32-bit range in an
 #: ``ssv:Integer`` is an extension of SSP 1.0 (xs:int) that other tools may refuse.

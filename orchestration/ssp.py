@@ -16,7 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from . import formats
-from .checks import check_system, enum_items
+from .checks import TYPES, check_system, enum_items
 from .system import System
 
 __all__ = ["export_ssp"]
@@ -60,7 +60,7 @@ def export_ssp(system: System, out_path: str | Path) -> Path:
     for comp, cc in zip(system.components, chk.components):
         connectors = [(v.name, v.causality, v.type) + ((enum_name(comp.name, v),) if v.type == "Enumeration" else ())
                       for v in cc.md.modelVariables
-                      if v.causality in ("input", "output") and v.type in formats.SSP_TYPES]
+                      if v.causality in ("input", "output") and v.type in TYPES]
         params = [param(comp.name, v, value) for v, value in cc.starts]
         comps.append({"name": comp.name, "fmu": comp.fmu, "connectors": connectors, "parameters": params,
                       "step": comp.step})
