@@ -14,6 +14,8 @@ state.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ftcfmu.components import paper
@@ -65,12 +67,12 @@ class VtolPlant(FtcSlave):
         real_matrix(self, "D", "D", description="disturbance distribution matrix D of eq. (8)")
         real_vector(self, "x0", "x0", causality="parameter", unit=paper.STATE_UNITS,
                      description=[f"initial {d}" for d in paper.STATE_NAMES])
-        real_vector(self, "fault_gamma", "fault_gamma", causality="parameter", unit="1",
+        real_vector(self, "fault_gamma", "fault_gamma", causality="parameter", variability="tunable", unit="1",
                     description=[f"final loss of effectiveness of actuator {i + 1}, in [0, 1) "
                                  "(0 = healthy, 0.7 = 70 % loss)" for i in range(P)])
-        real_vector(self, "fault_onset", "fault_onset", causality="parameter", unit="s",
+        real_vector(self, "fault_onset", "fault_onset", causality="parameter", variability="tunable", unit="s",
                     description=[f"onset time of the fault of actuator {i + 1}" for i in range(P)])
-        real_vector(self, "fault_ramp", "fault_ramp", causality="parameter", unit="s",
+        real_vector(self, "fault_ramp", "fault_ramp", causality="parameter", variability="tunable", unit="s",
                     description=[f"ramp duration of the fault of actuator {i + 1} (0 = abrupt, > 0 = "
                                  "incipient, linear from 0 to fault_gamma)" for i in range(P)])
         boolean(self, "dist_enabled", causality="parameter",
@@ -103,16 +105,7 @@ class VtolPlant(FtcSlave):
             system = LTISystem(self.A.copy(), self.B.copy(), self.C.copy(), self.D.copy())
         except ModelError as exc:
             raise self.config_error(f"plant matrices A, B, C, D: {exc}") from None
-        faults = []
-        for i in range(P):
-            try:  # the core's fault model owns the rules (gamma in [0, 1), ramp >= 0, finite onset)
-                fault = ActuatorFault(actuator=i, magnitude=float(self.fault_gamma[i]),
-                                      onset=float(self.fault_onset[i]), ramp=float(self.fault_ramp[i]))
-            except ModelError as exc:
-                raise self.config_error(f"fault_gamma[{i + 1}], fault_onset[{i + 1}], "
-                                        f"fault_ramp[{i + 1}]: {exc}") from None
-            if fault.magnitude > 0.0:  # a healthy actuator: no fault object (no step split at its onset)
-                faults.append(fault)
+        faults = self._faults()
         dist = None
         if self.dist_enabled:
             try:
@@ -129,6 +122,42 @@ class VtolPlant(FtcSlave):
         self._rng = self.plant.noise_rng()
         self.x[:] = cfg.x0
         self._sample(self._t0)
+
+    def _faults(self) -> tuple[ActuatorFault, ...]:
+        """The actuator faults of the parameters ``fault_gamma``, ``fault_onset``, ``fault_ramp``."""
+        faults = []
+        for i in range(P):
+            try:  # the core's fault model owns the rules (gamma in [0, 1), ramp >= 0, finite onset)
+                fault = ActuatorFault(actuator=i, magnitude=float(self.fault_gamma[i]),
+                                      onset=float(self.fault_onset[i]), ramp=float(self.fault_ramp[i]))
+            except ModelError as exc:
+                raise self.config_error(f"fault_gamma[{i + 1}], fault_onset[{i + 1}], "
+                                        f"fault_ramp[{i + 1}]: {exc}") from None
+            if fault.magnitude > 0.0:  # a healthy actuator: no fault object (no step split at its onset)
+                faults.append(fault)
+        return tuple(faults)
+
+    def set_real(self, vrs, values):
+        """Inputs and parameters; a fault parameter set while stepping (``tunable``) acts from the next step.
+
+        That is what lets a campaign branch many fault scenarios from one saved FMU state
+        (:mod:`ftcfmu.orchestration.campaign_run`).  The fault model is rebuilt on the
+        spot; its state (``x``, the noise generator) is untouched.
+        """
+        super().set_real(vrs, values)
+        if self.plant is not None and not self._fault_vrs.isdisjoint(vrs):
+            self._refault()
+
+    def _refault(self) -> None:
+        """Rebuild the fault model from the fault parameters if they changed (a bad value: an error naming it)."""
+        faults = self._faults()
+        if faults != self.plant.config.faults:
+            self.plant = DiscretePlant(replace(self.plant.config, faults=faults))
+
+    @property
+    def _fault_vrs(self) -> frozenset[int]:
+        names = {f"{a}[{i + 1}]" for a in ("fault_gamma", "fault_onset", "fault_ramp") for i in range(P)}
+        return frozenset(vr for vr, v in self.vars.items() if v.name in names)
 
     def setup_experiment(self, start_time, stop_time, tolerance):
         self._t0 = float(start_time)
@@ -155,5 +184,7 @@ class VtolPlant(FtcSlave):
 
     def _set_fmu_state(self, state):
         super()._set_fmu_state(state)
+        if self.plant is not None:  # the fault parameters are tunable: the state may hold others
+            self._refault()
         if self._rng is not None and self._rng_state is not None:
             self._rng.bit_generator.state = self._rng_state

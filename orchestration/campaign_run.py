@@ -42,7 +42,7 @@ from .case_study import design_threshold
 from .campaign_spec import CampaignSpec, CampaignSpecError, ScenarioSpec, expand, spec_toml
 from .scenario import CALIBRATION_SEED_OFFSET, FMU_NAMES, N_U, NOISY_DEFAULTS, Scenario, scenario_system
 
-__all__ = ["Job", "fmu_payload", "prepare", "run_campaign", "run_job"]
+__all__ = ["BranchJob", "Job", "branch_groups", "fmu_payload", "prepare", "run_branch_job", "run_campaign", "run_job"]
 
 _SCENARIO_FIELDS = {"noise_std", "seed", "disturbance", "threshold", "activation", "estimator",
                     "disturbance_onset", "delta_th", "delta_settle", "window", "hold_time", "residual_tau",
@@ -154,25 +154,119 @@ def run_job(job: Job, fmu_dir: Path, session=None) -> dict[str, Any]:
 
     start = time.perf_counter()
     try:
-        res = Master(job_system(job, fmu_dir)).run(session=session or worker_session())
-        if any(role != name for role, name in job.roles):  # a renamed base: read its columns by role
-            res = _by_role(res, job.roles)
-        if job.kind == "reference":
-            norms = _cols(res, "uio.r_norm", N_U)
-            return {"key": job.key, "x_final": _cols(res, "plant.x", 4)[-1], "y": _cols(res, "plant.y", 4),
-                    "peak": threshold_from_run(res["time"], norms, factor=1.0), "error": None}
-        sc = job.scenario
-        x_final, y = job.ref
-        row = scenario_row(res, x_final, y, job.fault_actuators, sc.gammas,
-                           sc.onset, sc.ramp, job.max_delay, job.band)
-        row.update(status="ok", error="")
+        return _job_result(job, Master(job_system(job, fmu_dir)).run(session=session or worker_session()), start)
     except Exception as e:  # noqa: BLE001 - a failing scenario is a row with its error
-        if job.kind == "reference":
-            return {"key": job.key, "error": " ".join(f"{type(e).__name__}: {e}".split())}
-        row = {"status": "failed", "error": " ".join(f"{type(e).__name__}: {e}".split())}
-    row["scenario_id"] = job.key
-    row["wall_s"] = time.perf_counter() - start
+        return _job_failed(job, e, start)
+
+
+def _job_result(job: Job, res: np.ndarray, start: float) -> dict[str, Any]:
+    """A reference's outputs, or a scenario's row, from the run's rows."""
+    if any(role != name for role, name in job.roles):  # a renamed base: read its columns by role
+        res = _by_role(res, job.roles)
+    if job.kind == "reference":
+        norms = _cols(res, "uio.r_norm", N_U)
+        return {"key": job.key, "x_final": _cols(res, "plant.x", 4)[-1], "y": _cols(res, "plant.y", 4),
+                "peak": threshold_from_run(res["time"], norms, factor=1.0), "error": None}
+    sc = job.scenario
+    x_final, y = job.ref
+    row = scenario_row(res, x_final, y, job.fault_actuators, sc.gammas, sc.onset, sc.ramp, job.max_delay, job.band)
+    row.update(status="ok", error="", scenario_id=job.key, wall_s=time.perf_counter() - start)
     return row
+
+
+def _job_failed(job: Job, e: Exception, start: float) -> dict[str, Any]:
+    error = " ".join(f"{type(e).__name__}: {e}".split())
+    if job.kind == "reference":
+        return {"key": job.key, "error": error}
+    return {"status": "failed", "error": error, "scenario_id": job.key, "wall_s": time.perf_counter() - start}
+
+
+# ---------------------------------------------------------------- branching
+#: at most this many scenarios share one prefix run (a killed campaign loses at most this many
+#: unfinished rows per worker: their rows come back together)
+BRANCH_GROUP = 8
+
+
+@dataclass(frozen=True)
+class BranchJob:
+    """Scenario jobs that differ only in their faults, run from one saved state.
+
+    The first job's system runs up to the loop's iteration ``k_branch`` (before every
+    fault onset of the group), then each job restores the FMU states there and sets its
+    own fault parameters (the plant's ``fault_*`` are tunable):
+    :meth:`~ftcfmu.orchestration.master.Master.run_branches`.  Its rows are those of
+    its own run from ``t0``, bit for bit (tested), so the files do not depend on it.
+    """
+
+    jobs: tuple[Job, ...]
+    k_branch: int
+
+
+def run_branch_job(bj: BranchJob, fmu_dir: Path, session=None) -> list[dict[str, Any]]:
+    """The rows of a :class:`BranchJob`; each job alone (:func:`run_job`) if the group cannot branch."""
+    from .master import BranchError, Master
+
+    session = session or worker_session()
+    start = time.perf_counter()
+    try:
+        systems = [job_system(j, fmu_dir) for j in bj.jobs]
+        out = Master(systems[0]).run_branches(bj.k_branch, systems, session=session)
+    except BranchError:
+        return [run_job(j, fmu_dir, session) for j in bj.jobs]
+    except Exception:  # noqa: BLE001 - the shared prefix failed: each scenario alone gives its own error
+        return [run_job(j, fmu_dir, session) for j in bj.jobs]
+    rows = []
+    for j, res in zip(bj.jobs, out):
+        if res is None:  # not run (an FMU failed fatally in an earlier branch)
+            rows.append(run_job(j, fmu_dir, session))
+        elif isinstance(res, Exception):
+            rows.append(_job_failed(j, res, start))
+        else:
+            try:
+                rows.append(_job_result(j, res, start))
+            except Exception as e:  # noqa: BLE001
+                rows.append(_job_failed(j, e, start))
+    wall = (time.perf_counter() - start) / len(bj.jobs)  # the prefix's time shared
+    for r in rows:
+        r["wall_s"] = wall
+    return rows
+
+
+def branch_groups(jobs: Sequence[Job]) -> list[Job | BranchJob]:
+    """The jobs, those that differ only in their faults grouped (at most :data:`BRANCH_GROUP` each).
+
+    A group branches at the last step before its earliest fault onset; a job with
+    component-parameter factors or a system-file base runs alone (its plant's fault
+    parameters may not be tunable, or the factors may act before the onset), so does a
+    group whose earliest onset is within one step of the start.
+    """
+    groups: dict[str, list[Job]] = {}
+    alone: list[Job] = []
+    for j in jobs:
+        if j.extras or j.base is not None:
+            alone.append(j)
+            continue
+        common = replace(j, key="", fault_actuators=(), ref=None,  # the reference follows from the rest
+                         scenario=replace(j.scenario, actuators=(1,), magnitude=(0.0,), onset=0.0, ramp=0.0))
+        groups.setdefault(repr(common), []).append(j)
+    out: list[Job | BranchJob] = list(alone)
+    for members in groups.values():
+        for i in range(0, len(members), BRANCH_GROUP):
+            chunk = members[i:i + BRANCH_GROUP]
+            sc = chunk[0].scenario
+            onsets = [j.scenario.first_onset for j in chunk if j.fault_actuators]
+            first = min(onsets, default=sc.stop)  # fault-free only: they share all but the last step
+            k = min(math.floor((first - sc.start) / sc.step - 1e-9),  # t_k < every onset
+                    round((sc.stop - sc.start) / sc.step) - 1)
+            if len(chunk) == 1 or k < 1:
+                out.extend(chunk)
+            else:
+                out.append(BranchJob(tuple(chunk), k))
+    return out
+
+
+def _run_any(job: Job | BranchJob, fmu_dir: Path) -> Any:
+    return run_branch_job(job, fmu_dir) if isinstance(job, BranchJob) else run_job(job, fmu_dir)
 
 
 # ---------------------------------------------------------------- FMUs on workers
@@ -205,12 +299,12 @@ def _pool_init(payload: dict[str, bytes]) -> None:
     _PAYLOAD = payload
 
 
-def _pool_job(job: Job) -> dict[str, Any]:
-    return run_job(job, _worker_dir(_PAYLOAD))
+def _pool_job(job: Job | BranchJob) -> Any:
+    return _run_any(job, _worker_dir(_PAYLOAD))
 
 
-def _dask_job(job: Job, payload: dict[str, bytes]) -> dict[str, Any]:
-    return run_job(job, _worker_dir(payload))
+def _dask_job(job: Job | BranchJob, payload: dict[str, bytes]) -> Any:
+    return _run_any(job, _worker_dir(payload))
 
 
 # ---------------------------------------------------------------- scenarios -> jobs
@@ -233,12 +327,22 @@ def _scenario(spec: CampaignSpec, s: ScenarioSpec) -> tuple[Scenario, tuple[tupl
         kw.update(actuators=tuple(p["actuator"]), magnitude=(float(p["magnitude"]),))
     sc = Scenario(stop=spec.stop, step=spec.step, algorithm=spec.algorithm, **kw)
     extras = tuple((k, v) for k, v in p.items() if "." in k)
+    if not sc.uses_seed and not extras:
+        # a seed the run does not use (no noise, no drawn plant) is not passed on: the noise-free
+        # scenarios then share one reference and branch together (their rows keep their seed);
+        # component-parameter factors could set a noise of their own, so with them it stays
+        sc = replace(sc, seed=0)
     return sc, extras
 
 
 def _ref_key(sc: Scenario, extras) -> tuple[str, Scenario]:
-    """A reference's key: the fault-free disturbed system's parameters (threshold irrelevant there)."""
-    ref = replace(sc, actuators=(1,), magnitude=(0.0,), activation="never", threshold=None, threshold_mode=None)
+    """A reference's key: the fault-free disturbed system's parameters (threshold irrelevant there).
+
+    Without a fault the onset and ramp act nowhere: they are the defaults, so that the
+    scenarios that differ only in their faults share one reference run.
+    """
+    ref = replace(sc, actuators=(1,), magnitude=(0.0,), onset=Scenario.onset, ramp=0.0, activation="never",
+                  threshold=None, threshold_mode=None)
     text = json.dumps([repr(ref), [list(e) for e in extras]], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16], ref
 
@@ -390,7 +494,7 @@ def _factor_cells(s: ScenarioSpec) -> dict[str, Any]:
     return {k: ("+".join(map(str, v)) if k == "actuator" and v is not None else v) for k, v in s.values}
 
 
-def _run_todo(spec, scenarios, todo, refs, plan, ex, csv_path, cols, progress, fmu_base) -> None:
+def _run_todo(spec, scenarios, todo, refs, plan, ex, csv_path, cols, progress, fmu_base, branch) -> None:
     """References, then the scenarios still missing, one appended and flushed row each."""
     need = {plan[s.id][2] for s in todo} | {plan[s.id][3] for s in todo if plan[s.id][3]}
     ref_res = {r["key"]: r for r in ex.map_unordered([refs[k] for k in sorted(need)])}
@@ -423,16 +527,24 @@ def _run_todo(spec, scenarios, todo, refs, plan, ex, csv_path, cols, progress, f
                 f.write(format_csv_row(row, cols))
                 f.flush()
                 progress.update(True)
-        for row in ex.map_unordered(runnable):
-            row.update(_factor_cells(by_id[row["scenario_id"]]))
-            f.write(format_csv_row(row, cols))
-            f.flush()
-            progress.update(row["status"] != "ok")
+        if branch:
+            runnable = branch_groups(runnable)
+        for result in ex.map_unordered(runnable):
+            for row in result if isinstance(result, list) else [result]:
+                row.update(_factor_cells(by_id[row["scenario_id"]]))
+                f.write(format_csv_row(row, cols))
+                f.flush()
+                progress.update(row["status"] != "ok")
 
 
 def run_campaign(spec: CampaignSpec, out: Path, fmu_dir: Path, *, workers: int | None = None,
-                 dask: str | None = None, resume: bool = False, quiet: bool = False) -> dict[str, Any]:
-    """Run a campaign into ``out``; return the summary (see the module docstring)."""
+                 dask: str | None = None, resume: bool = False, quiet: bool = False,
+                 branch: bool = True) -> dict[str, Any]:
+    """Run a campaign into ``out``; return the summary (see the module docstring).
+
+    ``branch`` (default): scenarios that differ only in their faults share the run up to
+    their earliest onset (:func:`branch_groups`); False runs each from ``t0`` (the same files).
+    """
     scenarios, refs, plan = prepare(spec)
     check_systems(spec, plan, fmu_dir)
     names = list(dict.fromkeys(k for s in scenarios for k, _ in s.values))
@@ -459,7 +571,7 @@ def run_campaign(spec: CampaignSpec, out: Path, fmu_dir: Path, *, workers: int |
         todo = [s for s in scenarios if s.id not in have]
         progress = Progress(len(scenarios), len(have), quiet)
         try:
-            _run_todo(spec, scenarios, todo, refs, plan, ex, csv_path, cols, progress, fmu_base)
+            _run_todo(spec, scenarios, todo, refs, plan, ex, csv_path, cols, progress, fmu_base, branch)
         finally:
             progress.close()
     finally:

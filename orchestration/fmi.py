@@ -275,6 +275,24 @@ class Instance:
         """``fmi2Reset``: back to "instantiated" (for reuse by :mod:`~ftcfmu.orchestration.session`)."""
         self.call("fmi2Reset", self._slave.reset)
 
+    # -- FMU state (branching, :meth:`~ftcfmu.orchestration.master.Master.run_branches`) ---------
+    _STATE_CALLS = ("fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate")
+
+    def get_state(self) -> Any:
+        """A copy of the FMU's whole state (``fmi2GetFMUstate``); free it with :meth:`free_state`."""
+        return self.call(self._STATE_CALLS[0], self._state_fn(0))
+
+    def set_state(self, state: Any) -> None:
+        """Back to a state of :meth:`get_state` (``fmi2SetFMUstate``)."""
+        self.call(self._STATE_CALLS[1], self._state_fn(1), state)
+
+    def free_state(self, state: Any) -> None:
+        self.call(self._STATE_CALLS[2], self._state_fn(2), state)
+
+    def _state_fn(self, i: int) -> Callable[..., Any]:
+        op = self._STATE_CALLS[i][len("fmi2"):]  # fmpy's method: getFMUstate (2.0), getFMUState (3.0)
+        return getattr(self._slave, op[0].lower() + op[1:])
+
     def functions(self, hook: CallHook | None = None) -> Functions:
         """The hot-path functions, each passed through ``hook`` once if given."""
         f = self._slave._functions  # the only read of fmpy's private table
@@ -324,6 +342,7 @@ class Instance3(Instance):
     """
 
     _FREE_CALL = "fmi3FreeInstance"
+    _STATE_CALLS = ("fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState")
 
     @staticmethod
     def _fmi3(vtype: str) -> str:

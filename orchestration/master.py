@@ -33,7 +33,7 @@ import threading
 import time as _time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -48,9 +48,13 @@ from .system import System
 if TYPE_CHECKING:
     from .progress import RunProgress
 
-__all__ = ["CallTimer", "Master", "NonFiniteError", "RunInterrupted", "RunStats", "SimulationError", "run"]
+__all__ = ["BranchError", "CallTimer", "Master", "NonFiniteError", "RunInterrupted", "RunStats", "SimulationError", "run"]
 
 log = logging.getLogger(__name__)
+
+
+class BranchError(ValueError):
+    """:meth:`Master.run_branches` cannot branch these systems (one line: what differs or what is missing)."""
 
 
 class SimulationError(RuntimeError):
@@ -249,6 +253,71 @@ class Master:
         RunInterrupted
             SIGINT or SIGTERM during the run (after the current row).
         """
+        return self._run(out_csv, keep_rows, flush_every, timed, hook, progress, session)[0]
+
+    def run_branches(self, k_branch: int, branches: Sequence[System], *,
+                     session: Session | None = None) -> list["np.ndarray | SimulationError | None"]:
+        """Run ``branches`` (systems that differ from this one in tunable parameters only) from a common prefix.
+
+        This system runs once up to the loop's iteration ``k_branch`` (rows ``0 ..
+        k_branch - 1``; the FMUs have stepped to ``t_k_branch``); every FMU's state is
+        saved (``fmi2GetFMUstate``), and each branch restores it, sets the parameters in
+        which it differs (``fmi2SetReal`` etc. of ``tunable`` parameters, legal between
+        steps) and runs on to the stop.  Each branch's rows are those of its own run from
+        ``t0`` *provided its differences act only after* ``t_k_branch`` (e.g. a fault whose
+        onset is later): the caller's promise, which the master cannot check.
+
+        Returns one entry per branch: its structured array of rows, the
+        :class:`SimulationError` that stopped it (the next branch starts from the saved
+        state again: FMI allows ``fmi2SetFMUstate`` after ``fmi2Error``), or None if it
+        could not run (an FMU returned fmi2Fatal, so no state can be restored).
+
+        Raises
+        ------
+        BranchError
+            A branch differs in more than tunable parameters, an FMU cannot save its state,
+            ``k_branch`` is not inside the run, or this system injects faults.
+        RunInterrupted
+            SIGINT or SIGTERM (the branches not finished are lost).
+        """
+        n = self.system.experiment.n_steps
+        if not 0 < k_branch < n:
+            raise BranchError(f"branch step {k_branch} must be in 1..{n - 1}")
+        if self.system.faults:
+            raise BranchError("a system with injected faults ([[faults]]) cannot branch: the injector holds state")
+        for c in self.checked.components:
+            if not c.md.coSimulation.canGetAndSetFMUstate:
+                raise BranchError(f"component {c.name}: its FMU cannot get and set its state")
+        diffs = [self._branch_starts(b) for b in branches]
+        return self._run(None, True, 100, False, None, None, session, (k_branch, diffs))
+
+    def _branch_starts(self, branch: System) -> list[tuple[int, Any, Any]]:
+        """``(component index, variable, value)`` of each start value in which ``branch`` differs."""
+        def shape(s: System) -> tuple:
+            return (tuple((c.name, c.fmu, c.step) for c in s.components), s.connections, s.experiment,
+                    s.record, s.faults)
+
+        if shape(branch) != shape(self.system):
+            raise BranchError(f"branch {branch.name}: components, connections, experiment or record differ "
+                              "from the prefix system's (only tunable parameters may)")
+        out = []
+        for i, (a, b) in enumerate(zip(self.checked.components, check_system(branch).components)):
+            mine = {v.name: value for v, value in a.starts}
+            theirs = {v.name: (v, value) for v, value in b.starts}
+            if mine.keys() != theirs.keys():
+                name = sorted(mine.keys() ^ theirs.keys())[0]
+                raise BranchError(f"branch {branch.name}: {a.name}.{name} is set in one system only")
+            for name, (v, value) in theirs.items():
+                if value == mine[name]:
+                    continue
+                if v.causality != "parameter" or v.variability != "tunable":
+                    raise BranchError(f"branch {branch.name}: {a.name}.{name} differs and is not a tunable "
+                                      f"parameter (causality={v.causality}, variability={v.variability})")
+                out.append((i, v, value))
+        return out
+
+    def _run(self, out_csv, keep_rows, flush_every, timed, hook, progress, session, branch=None) -> list:
+        """:meth:`run` (``branch`` None: a one-item list) or :meth:`run_branches` (``(k, starts per branch)``)."""
         chk, exp = self.checked, self.system.experiment
         t0, h, n = exp.start, exp.step, exp.n_steps
         if timed and hook is None:
@@ -297,9 +366,12 @@ class Master:
                 start = _time.perf_counter()
                 if progress is not None:
                     progress.start(t0, h, n)
-                run_loop(layout, plans, values, exp.algorithm, self.order, t0, h, n, recorder, stop, faults,
-                         self.multiples, progress.update if progress is not None else None,
-                         progress.every if progress is not None else 1)
+                if branch is None:
+                    run_loop(layout, plans, values, exp.algorithm, self.order, t0, h, n, recorder, stop, faults,
+                             self.multiples, progress.update if progress is not None else None,
+                             progress.every if progress is not None else 1)
+                else:
+                    results = self._branches(branch, layout, plans, values, texts, memory, instances, stop)
                 wall = _time.perf_counter() - start
                 if progress is not None:
                     progress.update(n)  # the last row (the loop ticks only every few hundred)
@@ -319,8 +391,50 @@ class Master:
                     session.close()  # frees the instances, removes the unpacked folders
                 else:
                     session.release(instances)
-        return memory.result() if memory is not None else ArrayRecorder(chk.record, layout.record_idx, 0,
-                                                                        types, texts).result()
+        if branch is not None:
+            return results
+        return [memory.result() if memory is not None else ArrayRecorder(chk.record, layout.record_idx, 0,
+                                                                         types, texts).result()]
+
+    def _branches(self, branch, layout, plans, values, texts, memory, instances, stop) -> list:
+        """The prefix, the saved states, then each branch (see :meth:`run_branches`)."""
+        exp = self.system.experiment
+        k_b, diffs = branch
+
+        def loop(part: tuple[int, int | None]) -> None:
+            run_loop(layout, plans, values, exp.algorithm, self.order, exp.start, exp.step, exp.n_steps, memory,
+                     stop, None, self.multiples, part=part)
+
+        loop((0, k_b))
+        saved, saved_texts, rows = values.copy(), list(texts), memory.rows
+        states = [inst.get_state() for inst in instances]
+        out: list = []
+        try:
+            for j, starts in enumerate(diffs):
+                if any(inst.fatal for inst in instances):
+                    out.append(None)
+                    continue
+                try:
+                    if j:
+                        for inst, state in zip(instances, states):
+                            inst.set_state(state)
+                        values[:] = saved
+                        texts[:] = saved_texts
+                        memory.rewind(rows)
+                    for i, v, value in starts:
+                        instances[i].set(v.type, [v.valueReference], [value], f" ({v.name})")
+                    loop((k_b, None))
+                    out.append(memory.result().copy())
+                except (LoopStop, FmiCallError) as e:
+                    stopped = e if isinstance(e, LoopStop) else LoopStop(exp.start + k_b * exp.step, error=e)
+                    if stop[0]:
+                        raise stopped from None
+                    out.append(self._error(stopped, layout, values, memory, memory, None, 0))
+        finally:
+            if not any(inst.fatal for inst in instances):
+                for inst, state in zip(instances, states):
+                    inst.free_state(state)
+        return out
 
     @staticmethod
     def _error(stop: LoopStop, layout, values, recorder: Recorder, memory, csv, signum: int) -> Exception:

@@ -181,6 +181,11 @@ class ArrayRecorder(Recorder):
             self._texts.append(self._row_texts())
         self.rows += 1
 
+    def rewind(self, rows: int) -> None:
+        """Forget the rows after the first ``rows`` (a branch goes on from there)."""
+        self.rows = rows
+        del self._texts[rows:]
+
     def result(self) -> np.ndarray:
         """Structured array of the rows recorded so far (a copy if the run stopped early).
 

@@ -207,6 +207,14 @@ class Scenario:
         return s.A, s.B
 
     @property
+    def uses_seed(self) -> bool:
+        """True when :attr:`seed` can change the run: the measurement noise and the drawn plant use it.
+
+        (A calibrated threshold's run uses ``seed + CALIBRATION_SEED_OFFSET``, also only with noise.)
+        """
+        return self.noise_std > 0 or self.model_mismatch > 0
+
+    @property
     def thresholds_by(self) -> str:
         """The threshold mode in force: the given one; else 'fixed' for a given ``threshold`` or no
         noise (the core's 1e-6), 'designed' with noise (docs/deviations.md: the numbers that chose it)."""

@@ -458,7 +458,8 @@ def _phases(multiples: Sequence[int], build: Callable[[int], tuple]) -> tuple[in
 def run_loop(layout: Layout, plans: Sequence[Plan], values: np.ndarray, algorithm: str, order: Sequence[int],
              t0: float, h: float, n: int, recorder: Recorder, stop: list[int],
              faults: FaultInjector | None = None, multiples: Sequence[int] | None = None,
-             progress: Callable[[int], None] | None = None, progress_every: int = 1000) -> None:
+             progress: Callable[[int], None] | None = None, progress_every: int = 1000,
+             part: tuple[int, int] | None = None) -> None:
     """Run the ``n`` macro steps, handing each row to ``recorder.record(t, values)``.
 
     ``faults`` (new per run: it holds state) is applied to each FMU's input block after
@@ -475,6 +476,12 @@ def run_loop(layout: Layout, plans: Sequence[Plan], values: np.ndarray, algorith
     Gauss-Seidel records rows ``0..n`` (row 0 after the resolution at ``t0``), Jacobi
     rows ``1..n`` (the caller records row 0 after initialization).
 
+    ``part = (k0, k1)`` runs only the loop's iterations ``k0 <= k < k1`` (default all:
+    ``0..n`` for Gauss-Seidel, whose last iteration records row ``n`` and does not step,
+    ``0..n-1`` for Jacobi): a run split at ``k`` into ``(0, k)`` and ``(k, None)`` with
+    the FMU states and ``values`` kept in between is the same run (branching,
+    :meth:`~ftcfmu.orchestration.master.Master.run_branches`).
+
     Raises
     ------
     LoopStop
@@ -489,10 +496,12 @@ def run_loop(layout: Layout, plans: Sequence[Plan], values: np.ndarray, algorith
     ms = tuple(multiples) if multiples is not None else (1,) * len(plans)
     assert len(ms) == len(plans) and all(m >= 1 and n % m == 0 for m in ms), (ms, n)
     tick = _Tick(progress, progress_every, n)
+    k0, k1 = part if part is not None else (0, None)
+    ks = range(k0, (n if algorithm == "jacobi" else n + 1) if k1 is None else k1)
     if algorithm == "jacobi":
-        _jacobi(plans, values, t0, h, n, recorder, stop, fault_of, ms, tick)
+        _jacobi(plans, values, t0, h, n, recorder, stop, fault_of, ms, tick, ks)
     else:
-        _gauss_seidel(plans, values, order, layout.late, t0, h, n, recorder, stop, fault_of, ms, tick)
+        _gauss_seidel(plans, values, order, layout.late, t0, h, n, recorder, stop, fault_of, ms, tick, ks)
 
 
 class _Tick:
@@ -504,7 +513,7 @@ class _Tick:
         self.first = self.every if progress is not None else n + 1
 
 
-def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of, ms, tick) -> None:
+def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of, ms, tick, ks) -> None:
     record = recorder.record
     isfinite, dot = math.isfinite, np.dot
     zeros = np.zeros_like(values)
@@ -531,7 +540,7 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
     progress, every, next_tick = tick.call, tick.every, tick.first
     t = t0
     try:
-        for k in range(n + 1):
+        for k in ks:
             t = t0 + k * h
             visit, again, step, read = phases[k % period]
             for (c, set_real, get_real, out_vr, n_out, out_ptr, n_in, in_vr, in_ptr, in_view, src, ft, inst, fa,
@@ -587,7 +596,7 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
         raise LoopStop(t, error=e) from None
 
 
-def _jacobi(plans, values, t0, h, n, recorder, stop, fault_of, ms, tick) -> None:
+def _jacobi(plans, values, t0, h, n, recorder, stop, fault_of, ms, tick, ks) -> None:
     record = recorder.record
     isfinite, dot = math.isfinite, np.dot
     zeros = np.zeros_like(values)
@@ -608,7 +617,7 @@ def _jacobi(plans, values, t0, h, n, recorder, stop, fault_of, ms, tick) -> None
     progress, every, next_tick = tick.call, tick.every, tick.first
     t = t0
     try:
-        for k in range(n):
+        for k in ks:
             t = t0 + k * h
             sets, step, read = phases[k % period]
             for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst, fa, tset in sets:

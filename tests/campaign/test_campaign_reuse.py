@@ -75,3 +75,25 @@ def test_closed_session_frees_and_refuses(systems):
     assert not any(d.exists() for d in folders)
     with pytest.raises(RuntimeError, match="closed"):
         Master(systems["paper"]).run(session=session)
+
+
+def test_noise_free_references_of_any_seed_are_one_run(fmu_dir):
+    """The fact the campaign's reference sharing rests on: without noise (and no drawn plant) the seed
+    changes no bit of a run; with noise it does, and then each seed keeps its own reference."""
+    import tomllib
+
+    from ftcfmu.orchestration.campaign_run import prepare
+    from ftcfmu.orchestration.campaign_spec import parse_spec
+
+    ref = {seed: Master(_system(fmu_dir, seed=seed, magnitude=(0.0,), activation="never")).run() for seed in (0, 7)}
+    assert _same(ref[0], ref[7])
+    noisy = {seed: Master(_system(fmu_dir, seed=seed, noise_std=1e-3, threshold=0.05)).run() for seed in (0, 7)}
+    assert not np.array_equal(noisy[0]["plant.y[1]"], noisy[7]["plant.y[1]"])
+
+    text = f"[base]\nstop = {STOP}\n[factors]\nactuator = [2]\nonset = [0.3]\nnoise_std = [0.0, 1e-3]\nseed = [0, 7, 9]\n"
+    scenarios, refs, plan = prepare(parse_spec(tomllib.loads(text), "t.toml"))
+    by_noise = {}
+    for s in scenarios:
+        by_noise.setdefault(s.params["noise_std"], set()).add(plan[s.id][2])
+    assert len(by_noise[0.0]) == 1 and len(by_noise[1e-3]) == 3
+    assert len(refs) == 4

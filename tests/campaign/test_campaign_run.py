@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from ftcfmu.orchestration.campaign_run import run_campaign
+from ftcfmu.orchestration.campaign_run import Job, run_campaign
 from ftcfmu.orchestration.campaign_spec import load_spec, parse_spec
 
 from tests.campaign.campaign_helpers import TINY, invariant
@@ -43,6 +43,22 @@ def test_two_workers_give_the_same_files(clean_run, tiny_spec, tmp_path, fmu_dir
     a, b = invariant(clean_run), invariant(tmp_path)
     assert a[0] == b[0] and a[1] == b[1]
     assert a[2] == b[2]
+
+
+def test_branching_changes_no_file(clean_run, tiny_spec, tmp_path, fmu_dir):
+    """The clean run branched (the TINY groups: each noise level's faults share a prefix); without it, each
+    scenario runs from t0: the same files."""
+    import tomllib
+
+    from ftcfmu.orchestration.campaign_run import BranchJob, branch_groups, prepare
+
+    spec = parse_spec(tomllib.loads(TINY), "tiny")
+    _s, refs, _p = prepare(spec)
+    jobs = [Job("scenario", s.id, sc, extras) for s, (sc, extras, *_r) in zip(_s, _p.values())]
+    groups = branch_groups(jobs)
+    assert sum(isinstance(g, BranchJob) for g in groups) == 2  # one per noise level
+    run_campaign(load_spec(tiny_spec), tmp_path, fmu_dir, workers=1, quiet=True, branch=False)
+    assert invariant(clean_run) == invariant(tmp_path)
 
 
 def test_killed_campaign_resumes_to_the_clean_files(clean_run, tiny_spec, tmp_path, fmu_dir):

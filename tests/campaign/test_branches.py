@@ -1,0 +1,74 @@
+"""Branching from a saved FMU state (``Master.run_branches``): each branch equals its own run, bit for bit.
+
+The reference is each system run alone from t0 (fresh instances); the branches share
+the run up to a step before the earliest fault onset, then restore every FMU's state
+and set their own (tunable) fault parameters.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ftcfmu.orchestration.master import BranchError, Master, SimulationError
+from ftcfmu.orchestration.scenario import Scenario, scenario_system
+from ftcfmu.orchestration.session import Session
+
+STOP, H = 0.6, 1e-3
+FAULTS = [dict(actuators=(2,), magnitude=(0.7,), onset=(0.3,)),
+          dict(actuators=(1,), magnitude=(0.4,), onset=(0.35,), ramp=(0.1,)),
+          dict(actuators=(1, 2), magnitude=(0.5, 0.6), onset=(0.32, 0.4)),
+          dict(actuators=(1,), magnitude=(0.0,))]  # fault-free
+
+
+def _systems(fmu_dir, **kw):
+    return [scenario_system(Scenario(stop=STOP, disturbance_onset=0.1, **f, **kw), "accommodated", fmu_dir)
+            for f in FAULTS]
+
+
+def _same(a, b) -> bool:
+    return a.dtype == b.dtype and all(np.array_equal(a[n], b[n]) for n in a.dtype.names)
+
+
+K_BRANCH = math.floor(0.3 / H - 1e-9)  # the last step before the earliest onset (t = 0.299 s)
+
+
+@pytest.mark.parametrize("kw", [{}, {"algorithm": "jacobi"}, {"controller_step": 2e-3},
+                                {"noise_std": 1e-3, "seed": 4, "threshold": 0.05}],
+                         ids=["gauss-seidel", "jacobi", "multi-rate", "noisy"])
+def test_each_branch_is_its_own_run(fmu_dir, kw):
+    systems = _systems(fmu_dir, **kw)
+    alone = [Master(s).run() for s in systems]
+    with Session() as session:
+        branched = Master(systems[0]).run_branches(K_BRANCH, systems, session=session)
+        again = Master(systems[1]).run_branches(K_BRANCH, systems[::-1], session=session)  # reused instances
+    for a, b, c in zip(alone, branched, again[::-1]):
+        assert _same(a, b) and _same(a, c)
+    assert np.max(alone[0]["plant.gamma[2]"]) == 0.7  # the faults did act (after the branch point)
+    assert not _same(alone[0], alone[3])
+
+
+def test_a_failing_branch_is_its_error_and_the_next_one_runs(fmu_dir):
+    systems = _systems(fmu_dir)
+    bad = systems[1].with_parameters({"plant": {"fault_gamma[1]": 1.5}})  # gamma >= 1: refused when set
+    out = Master(systems[0]).run_branches(K_BRANCH, [systems[0], bad, systems[2]])
+    assert isinstance(out[1], SimulationError) and "fault_gamma[1]" in str(out[1])
+    assert _same(out[0], Master(systems[0]).run()) and _same(out[2], Master(systems[2]).run())
+
+
+@pytest.mark.parametrize("change, needle", [
+    ({"plant": {"noise_seed": 9}}, "plant.noise_seed differs and is not a tunable parameter"),
+    ({"uio": {"threshold[1]": 1e-3}}, "uio.threshold[1] differs and is not a tunable parameter"),
+])
+def test_a_branch_that_differs_in_more_than_tunable_parameters_is_refused(fmu_dir, change, needle):
+    systems = _systems(fmu_dir)
+    with pytest.raises(BranchError, match=needle.replace("[", r"\[").replace("]", r"\]")):
+        Master(systems[0]).run_branches(K_BRANCH, [systems[1], systems[1].with_parameters(change)])
+
+
+def test_the_branch_step_must_be_inside_the_run(fmu_dir):
+    s = _systems(fmu_dir)[0]
+    for k in (0, round(STOP / H)):
+        with pytest.raises(BranchError, match="branch step"):
+            Master(s).run_branches(k, [s])
