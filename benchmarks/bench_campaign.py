@@ -15,7 +15,9 @@ instantiated and freed for the run) and reused (a campaign worker's
 The two ways back to a start state are timed per FMU as well: ``fmi2Reset`` +
 setup + initialisation, against ``fmi2SetFMUstate`` of a state saved after
 initialisation (cheaper, but only right for the same parameters: a campaign's
-scenarios differ in them, so workers reset).  ``--scenarios 0`` extrapolates
+scenarios differ in them, so workers reset; scenarios that differ only in their
+tunable fault parameters branch from a state saved before their earliest onset,
+``--branch-compare`` prints what that saves).  ``--scenarios 0`` extrapolates
 the 1000-scenario time from the 2-worker ratio run instead of running it.
 """
 from __future__ import annotations
@@ -49,12 +51,12 @@ seed = 1
 """
 
 
-def campaign(n: int, workers: int, fmu_dir: Path, stop: float) -> float:
+def campaign(n: int, workers: int, fmu_dir: Path, stop: float, branch: bool = True) -> float:
     spec = parse_spec(tomllib.loads(SPEC.format(n=n, stop=stop, onset_to=min(4.0, 0.8 * stop))), "bench")
     out = Path(tempfile.mkdtemp(prefix="bench_campaign_"))
     try:
         t = time.perf_counter()
-        s = run_campaign(spec, out, fmu_dir, workers=workers, quiet=True)
+        s = run_campaign(spec, out, fmu_dir, workers=workers, quiet=True, branch=branch)
         wall = time.perf_counter() - t
         assert s["failed"] == 0, s["failed"]
         return wall
@@ -127,6 +129,8 @@ def main() -> None:
     ap.add_argument("--ratio-scenarios", type=int, default=40)
     ap.add_argument("--stop", type=float, default=7.0)
     ap.add_argument("--fmu-dir", default="fmus")
+    ap.add_argument("--branch-compare", action="store_true",
+                    help="also run the ratio scenarios without branching (2 workers) and print the saving")
     args = ap.parse_args()
     fmu_dir = Path(args.fmu_dir)
     ensure_fmus(fmu_dir)
@@ -148,6 +152,10 @@ def main() -> None:
         w2 = campaign(args.ratio_scenarios, 2, fmu_dir, args.stop)
         print(f"{args.ratio_scenarios} scenarios: 1 worker {w1:.1f} s, 2 workers {w2:.1f} s, speed-up {w1 / w2:.2f}x "
               "(target >= 1.8x)")
+    if args.ratio_scenarios and args.branch_compare:
+        straight = campaign(args.ratio_scenarios, 2, fmu_dir, args.stop, branch=False)
+        print(f"{args.ratio_scenarios} scenarios, 2 workers: every scenario from t0 {straight:.1f} s, branched from "
+              f"saved states {w2:.1f} s ({100 * (1 - w2 / straight):.0f} % saved)")
     if args.scenarios:
         w = campaign(args.scenarios, 2, fmu_dir, args.stop)
         print(f"{args.scenarios} scenarios, 2 workers: {w:.1f} s ({args.scenarios / w:.2f} scenarios/s; "

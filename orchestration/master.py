@@ -431,8 +431,8 @@ class Master:
                         raise stopped from None
                     out.append(self._error(stopped, layout, values, memory, memory, None, 0))
         finally:
-            if not any(inst.fatal for inst in instances):
-                for inst, state in zip(instances, states):
+            for inst, state in zip(instances, states):
+                if not inst.fatal:  # FMI: no call after fmi2Fatal
                     inst.free_state(state)
         return out
 
