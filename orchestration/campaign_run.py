@@ -262,6 +262,7 @@ def branch_groups(jobs: Sequence[Job]) -> list[Job | BranchJob]:
                 out.extend(chunk)
             else:
                 out.append(BranchJob(tuple(chunk), k))
+    out.sort(key=lambda j: -len(j.jobs) if isinstance(j, BranchJob) else -1)  # longest first: a short tail
     return out
 
 
