@@ -312,6 +312,8 @@ class Diagnoser:
                                               c.noise_bound) if c.robust else None)
         self._make_layout()
         self._make_maps()
+        L = self.layout  # the hot path's index lookups, once
+        self._k, self._have_prev, self._fhat, self._u_prev, self._u_prev2 = L.k, L.have_prev, L.fhat, L.u_prev, L.u_prev2
 
     def _design_whiteners(self) -> None:
         """Steady-state Kalman predictor of each bank residual's noise (the 'residual' estimator).
@@ -359,6 +361,7 @@ class Diagnoser:
         parts += [
                  # the rest: counters, residual evaluation and latched alarms, gamma least squares
                  ("have_prev", None), ("k", None),
+                 # above: consecutive samples above threshold, counted only with a hold time
                  ("r_f", p * s.m), ("norm_f", p), ("above", p), ("alarm", p), ("t_det", None), ("isolated", None),
                  ("t_alarm", p),  # per-observer latch time (nan before): sequential faults
                  ("S_fu", p), ("S_uu", p), ("S_w", p),
@@ -375,9 +378,12 @@ class Diagnoser:
             parts += [("rb_s", self.mismatch.order), ("rb_x", s.n), ("rb_u", p), ("rb_f", p * s.m),
                       ("threshold_now", p)]
         self.layout = Layout(parts)
-        self._gamma_block = self.layout.span("S_fu", "gamma_std")  # p values per part (_estimate_gamma)
-        self._above_alarm = self.layout.span("above", "alarm")  # and norm_f before them (_latch_alarms)
-        self._norm_above_alarm = self.layout.span("norm_f", "alarm")
+        # the gamma estimator's parts (S_fu ... gamma_std, p values each): actuator i's values are
+        # every p-th entry from S_fu[i] (one read and one store per alarmed actuator, _estimate_gamma)
+        block = self.layout.span("S_fu", "gamma_std")
+        self._gamma_cols = tuple(slice(block.start + i, block.stop, p) for i in range(p))
+        # ... and what a restart at actuator i's alarm sets them to: all 0, gamma_std unknown
+        self._gamma_restart = (0.0,) * (len(range(block.start, block.stop, p)) - 1) + (GAMMA_STD_UNKNOWN,)
         if self.mismatch is not None:  # [|x_{k-1}|; |u_{k-1}|], adjacent: one product per step
             self._rb_xu = self.layout.span("rb_x", "rb_u")
         self.state_size = self.layout.size
@@ -390,7 +396,7 @@ class Diagnoser:
         the previous-sample memory, the bank residuals and ``xhat`` (eq. 21) at
         t_k and the discrete fault estimate of eq. (22) ``vhat_{k-1}[l:] -
         u_{k-1}``.  ``instant_map`` holds the rows of the feedthrough outputs
-        (``xhat``, residuals) over ``[w_bank, w_full, y]``.
+        (residuals, then ``xhat``) over ``[w_bank, w_full, y]``.
         """
         s, full, L = self.system, self.full, self.layout
         m, p, l, r = s.m, s.p, s.l, full.order
@@ -398,7 +404,7 @@ class Diagnoser:
         nlin = self._linear.stop
         cols = Layout([("state", nlin), ("y", m), ("u", p)])
         M = np.zeros((nlin, cols.size))
-        Y, U = cols.y, cols.u
+        Y, U = self._z_y, self._z_u = cols.y, cols.u
         # bank: r_i = Q (U3 y - C~1 w_i), w_i+ = F w_i + G y + H u_known (eq. 19)
         i0 = L.w_bank.start
         for i, b in enumerate(self.bank):
@@ -435,13 +441,15 @@ class Diagnoser:
         M.setflags(write=False)
         self.step_map, self.step_cols = M, cols
         w = L.span("w_bank", "w_full")
-        rows = np.r_[np.arange(L.xhat.start, L.xhat.stop), np.arange(L.residuals.start, L.residuals.stop)]
+        rows = np.r_[np.arange(L.residuals.start, L.residuals.stop), np.arange(L.xhat.start, L.xhat.stop)]
         self.instant_map = np.hstack([M[rows, w], M[rows, Y]])
         self.instant_map.setflags(write=False)
+        self._xhat_map = self.instant_map[p * m:]  # its xhat rows alone
         # residual norms: sum of squares per observer as one product
         self._block_sum = np.kron(np.eye(p), np.ones(m))
         self._z = np.zeros(cols.size)  # scratch input of the step map (overwritten each step)
         self._zi = np.zeros(w.stop + m)  # scratch input of the instantaneous map
+        self._squares = np.zeros(p * m)  # scratch: squared residual entries (_latch_alarms)
 
     def _residual_rows(self, M: np.ndarray, cols: Layout) -> None:
         """The 'residual' estimator's filters in the step map (class docstring), per bank observer i.
@@ -485,20 +493,31 @@ class Diagnoser:
         return st
 
     # ------------------------------------------------------- instantaneous maps
-    def instant(self, state: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """``[xhat (n), residuals (p*m)]`` at the current sample (direct feedthrough of ``y``)."""
+    def _instant_input(self, state: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The instantaneous maps' input ``[w_bank, w_full, y]`` (a scratch vector, overwritten by the next call)."""
         zi, nw = self._zi, self._zi.size - self.system.m
         zi[:nw] = state[:nw]
         zi[nw:] = y
-        return self.instant_map @ zi
+        return zi
+
+    def instant(self, state: np.ndarray, y: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``[residuals (p*m), xhat (n)]`` at the current sample (direct feedthrough of ``y``).
+
+        ``out``: a contiguous (p*m + n,) array to write them into (returned), e.g. an FMU's output buffer.
+        """
+        zi = self._instant_input(state, y)
+        if out is None:
+            return self.instant_map @ zi
+        return np.dot(self.instant_map, zi, out=out)
 
     def xhat(self, state: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Eq. (21) from the current full-observer state and ``y`` (direct feedthrough)."""
-        return self.instant(state, y)[:self.system.n]
+        return self._xhat_map @ self._instant_input(state, y)
 
     def residuals(self, state: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Residual vectors ``r_i = y - C xhat_i`` of the bank, shape (p, m)."""
-        return self.instant(state, y)[self.system.n:].reshape(self.system.p, self.system.m)
+        s = self.system
+        return self.instant(state, y)[:s.p * s.m].reshape(s.p, s.m)
 
     # ----------------------------------------------------------------- stepping
     def step(self, state: np.ndarray, t: float, y: np.ndarray, u: np.ndarray,
@@ -509,34 +528,34 @@ class Diagnoser:
         residuals, alarms and ``xhat`` of ``t_k`` and the latest ``fhat`` and
         ``gamma_hat``.
         """
-        L, lin, z, method = self.layout, self._linear, self._z, self.config.method
+        lin, z = self._linear, self._z
         z[lin] = state[lin]
-        z[self.step_cols.y] = y
-        z[self.step_cols.u] = u
+        z[self._z_y] = y
+        z[self._z_u] = u
         st = state.copy()
         np.dot(self.step_map, z, out=st[lin])  # observers, memory, residuals, xhat, discrete fhat
         if self.mismatch is not None:
             self._mismatch_threshold(st, y, u)
-        alarm = self._latch_alarms(st, t)
-        residual = method == "residual"
-        if residual:
-            self._restart_filters(st, state, z)
-        if method in ("discrete", "residual"):
-            fhat, u_ref, instrument = self._discrete_fault(st, state)
+        alarmed, newly = self._latch_alarms(st, t)
+        method = self.config.method
+        if method == "residual":
+            if newly:
+                self._restart_filters(st, z, newly)
+            self._discrete_fault(st, state)  # fhat, reported; gamma from the residual
+            if alarmed:
+                self._residual_gamma(st, alarmed)
+        elif method == "discrete":
+            have = self._discrete_fault(st, state)
+            if alarmed and have:
+                u_prev = state[self._u_prev]  # the instrument is u_{k-2}, uncorrelated with the noise in fhat_{k-1}
+                self._estimate_gamma(st, st[self._fhat], u_prev, state[self._u_prev2] if have >= 2 else u_prev,
+                                     alarmed)
         else:
             fhat, u_ref = self._filtered_fault(st, y, u, ydot)
-            st[L.fhat] = fhat
-            instrument = u_ref
-        detected = st[L.t_det] == st[L.t_det]  # t_det not nan
-        if detected and (residual or fhat is not None):
-            if residual:
-                self._residual_gamma(st)
-                alarms = st[L.alarm]  # reported for isolated actuators only
-                np.multiply(st[L.gamma], alarms, out=st[L.gamma_hat])
-                st[L.gamma_std][alarms <= 0] = GAMMA_STD_UNKNOWN
-            else:
-                self._estimate_gamma(st, fhat, u_ref, instrument, report=alarm)
-        st[L.k] += 1.0
+            st[self.layout.fhat] = fhat
+            if alarmed:
+                self._estimate_gamma(st, fhat, u_ref, u_ref, alarmed)
+        st[self._k] += 1.0
         return st
 
     def _mismatch_threshold(self, st: np.ndarray, y: np.ndarray, u: np.ndarray) -> None:
@@ -566,46 +585,51 @@ class Diagnoser:
         """Threshold of each bank observer at the last step: the fixed one, plus the mismatch bound if stated."""
         return st[self.layout.threshold_now].copy() if self.mismatch is not None else self.threshold.copy()
 
-    def _latch_alarms(self, st: np.ndarray, t: float) -> list[float]:
+    def _latch_alarms(self, st: np.ndarray, t: float) -> tuple[list[int], list[int]]:
         """Low-pass, norm, threshold, hold time; latch new alarms and restart their gamma windows.
 
         Each observer latches on its own (``t_alarm[i]``), and actuator i's
         gamma window restarts at its own alarm, so that a second fault after a
-        first one is estimated from its own onset.  The per-actuator bookkeeping runs on plain floats: for a handful of
-        actuators that is several times faster than tiny-array numpy calls.  Returns the latched alarms (floats).
+        first one is estimated from its own onset.  The per-actuator tests run on
+        plain floats: for a handful of actuators that is several times faster than
+        tiny-array numpy calls.  Returns the (0-based) alarmed actuators and those
+        among them whose alarm latched at this sample.
         """
         L, a = self.layout, self._alpha_r
+        rf = st[L.residuals]
         if a:  # low-pass on the residual vectors, then their norms
-            rf = st[L.r_f]
-            rf[:] = a * rf + (1.0 - a) * st[L.residuals]
-        else:
-            rf = st[L.residuals]
-        nf = np.sqrt(self._block_sum @ (rf * rf)).tolist()
-        p = len(nf)
-        flags = st[self._above_alarm].tolist()  # adjacent parts: one read, one store
-        above, alarm = flags[:p], flags[p:]
-        newly = []
+            res, rf = rf, st[L.r_f]
+            rf *= a
+            rf += (1.0 - a) * res
+        nf, sq = st[L.norm_f], self._squares
+        np.multiply(rf, rf, out=sq)
+        np.dot(self._block_sum, sq, out=nf)
+        np.sqrt(nf, out=nf)
+        norms, alarm = nf.tolist(), st[L.alarm].tolist()
         thresholds = self._thresholds if self.mismatch is None else st[L.threshold_now].tolist()
-        for i, thr in enumerate(thresholds):
-            above[i] = above[i] + 1.0 if nf[i] > thr else 0.0
-            if not alarm[i] and above[i] > self._hold_steps:
-                alarm[i] = 1.0
+        hold = self._hold_steps
+        if hold:  # the norm must stay above for more than `hold` samples: count them
+            above = [n + 1.0 if v > thr else 0.0 for n, v, thr in zip(st[L.above].tolist(), norms, thresholds)]
+            st[L.above] = above
+            norms, thresholds = above, [hold] * len(above)
+        alarmed, newly = [], []
+        for i, (v, thr, on) in enumerate(zip(norms, thresholds, alarm)):
+            if on:
+                alarmed.append(i)
+            elif v > thr:
                 newly.append(i)
-        st[self._norm_above_alarm] = nf + above + alarm
         if newly:
-            idx = [i for i, on in enumerate(alarm) if on]
-            st[L.isolated] = idx[0] + 1 if len(idx) == 1 else -1
+            for i in newly:
+                st[L.alarm.start + i] = 1.0
+                st[L.t_alarm.start + i] = t
+                st[self._gamma_cols[i]] = self._gamma_restart  # actuator i's gamma window restarts at its alarm
+            alarmed = sorted(alarmed + newly)
+            st[L.isolated] = alarmed[0] + 1 if len(alarmed) == 1 else -1
             if st[L.t_det] != st[L.t_det]:  # first alarm
                 st[L.t_det] = t
-            for i in newly:  # the gamma estimation window of actuator i restarts at its alarm
-                st[L.t_alarm.start + i] = t
-                for part in ("S_fu", "S_uu", "S_w", "B_fz", "B_uz", "B_k", "V_aa", "V_ac", "V_cc", "B_n",
-                             "P_fz", "P_uz", "W_aa", "W_ac", "W_cc"):
-                    st[getattr(L, part).start + i] = 0.0
-                st[L.gamma_std.start + i] = GAMMA_STD_UNKNOWN
-        return alarm
+        return alarmed, newly
 
-    def _restart_filters(self, st: np.ndarray, state: np.ndarray, z: np.ndarray) -> None:
+    def _restart_filters(self, st: np.ndarray, z: np.ndarray, newly: list[int]) -> None:
         """'residual' estimator: at actuator i's new alarm its regression starts at this sample.
 
         ``delta_i = 0`` and the nuisance transition ``N_i = I`` at
@@ -613,13 +637,9 @@ class Diagnoser:
         the least-squares sums restart.
         """
         L = self.layout
-        now, before = st[L.alarm].tolist(), state[L.alarm].tolist()
-        if now == before:  # latched alarms: a change is a new one
-            return
-        new = [i for i, (a, b) in enumerate(zip(now, before)) if a and not b]
         r, d = self._wr, self._wd
         eye = np.eye(r).ravel()
-        for i in new:
+        for i in newly:
             z[L.delta.start + i * r:L.delta.start + (i + 1) * r] = 0.0
             z[L.nu.start + i * eye.size:L.nu.start + (i + 1) * eye.size] = eye
             for part, size in (("J", d * d), ("J2", d * d), ("bv", d)):
@@ -627,7 +647,7 @@ class Diagnoser:
             st[L.n_obs.start + i] = 0.0
         st[self._linear] = self.step_map @ z
 
-    def _residual_gamma(self, st: np.ndarray) -> None:
+    def _residual_gamma(self, st: np.ndarray, alarmed: list[int]) -> None:
         """Weighted least squares ``rho~ = gamma phi~ + X beta + eps`` per alarmed actuator (class docstring).
 
         ``J = sum lambda^age x x'``, ``J2 = sum lambda^(2 age) x x'``, ``b = sum
@@ -637,20 +657,18 @@ class Diagnoser:
         while ``J`` is numerically singular (Cholesky pivot below
         :data:`PIVOT_TOL` of its diagonal) and while that std is not below
         :data:`GAMMA_STD_UNKNOWN`.  Plain floats: d is 3 for the VTOL bank, where
-        tiny-array numpy calls cost several times more.
+        tiny-array numpy calls cost several times more.  ``gamma_hat`` is
+        ``gamma`` for the ``alarmed`` actuators (the others keep 0).
         """
         L, c = self.layout, self.config
         k, r, d = self._wk, self._wr, self._wd
         lam = self._alpha_g
         lam2 = lam * lam
-        alarm = st[L.alarm].tolist()
         rho_all, phi_all, chi_all = st[L.rho_w].tolist(), st[L.phi_w].tolist(), st[L.chi_w].tolist()
         J_all, J2_all, b_all, n_all = st[L.J].tolist(), st[L.J2].tolist(), st[L.bv].tolist(), st[L.n_obs].tolist()
         gamma, std = st[L.gamma].tolist(), st[L.gamma_std].tolist()
         dd = d * d
-        for i, on in enumerate(alarm):
-            if not on:
-                continue
+        for i in alarmed:
             J, J2, bv = J_all[i * dd:(i + 1) * dd], J2_all[i * dd:(i + 1) * dd], b_all[i * d:(i + 1) * d]
             J = [lam * v for v in J]
             J2 = [lam2 * v for v in J2]
@@ -680,21 +698,21 @@ class Diagnoser:
                 std[i] = sd
         st[L.J], st[L.J2], st[L.bv], st[L.n_obs] = J_all, J2_all, b_all, n_all
         st[L.gamma], st[L.gamma_std] = gamma, std
+        for i in alarmed:  # reported for isolated actuators only
+            st[L.gamma_hat.start + i] = gamma[i]
 
-    def _discrete_fault(self, st: np.ndarray, state: np.ndarray):
+    def _discrete_fault(self, st: np.ndarray, state: np.ndarray) -> float:
         """Eq. (22) on the ZOH model: the step map's ``fhat`` rows, valid from the second sample.
 
-        Returns ``(fhat or None, u it refers to, instrument)``; the instrument
-        is ``u_{k-2}``, uncorrelated with the noise in ``fhat_{k-1}``.
+        Returns the number of previous samples (0, 1, 2 = two or more): with none
+        yet, ``fhat`` keeps its previous value.
         """
-        L = self.layout
-        have = state[L.have_prev]
-        st[L.have_prev] = min(have + 1.0, 2.0)
-        u_ref = state[L.u_prev]
-        if not have:  # no previous sample yet: keep the estimate
-            st[L.fhat] = state[L.fhat]
-            return None, u_ref, u_ref
-        return st[L.fhat], u_ref, state[L.u_prev2] if have >= 2 else u_ref
+        have = state[self._have_prev]
+        if have < 2.0:
+            st[self._have_prev] = have + 1.0
+            if not have:  # no previous sample yet: keep the estimate
+                st[self._fhat] = state[self._fhat]
+        return have
 
     def _filtered_fault(self, st, y, u, ydot):
         """Continuous eq. (22): measured ``ydot`` ('ydot') or its derivative-free filtered form."""
@@ -720,7 +738,8 @@ class Diagnoser:
         wc[:] = self._wc_Phi @ wc + self._wc_G @ y
         return fhat, u_ref
 
-    def _estimate_gamma(self, st, fhat, u_ref, instrument, report: list[float] | None = None) -> None:
+    def _estimate_gamma(self, st: np.ndarray, fhat: np.ndarray, u_ref: np.ndarray, instrument: np.ndarray,
+                        actuators: list[int]) -> None:
         """Eq. (24) corrected: ``gamma = -S(f z) / S(u z)`` over an exponential window (plain floats).
 
         Its standard error by batch means (``gamma_std``): the window's sums
@@ -732,51 +751,46 @@ class Diagnoser:
         batch sums are negatively correlated, a one-lag Newey-West term)
         ``var = [sum_b lam^(2 age_b) X_b^2 + 2 sum_b lam^(2 age_b - 1) X_b X_(b-1)] / S(u z)^2``,
         kept as discounted sums of the products of ``A, C``.  Unknown (:data:`GAMMA_STD_UNKNOWN`) before
-        :data:`MIN_BATCHES` complete batches.  With ``report`` (the latched
-        alarms), ``gamma_hat`` and ``gamma_std`` are also set to what the step
-        reports: isolated actuators only.
+        :data:`MIN_BATCHES` complete batches.
+
+        Only ``actuators`` (0-based; the step passes the alarmed ones, whose
+        ``gamma_hat = gamma`` it reports) are updated: an actuator's window
+        restarts at its own alarm (:meth:`_latch_alarms`), so its sums before
+        that could never reach a reported value.
         """
-        c, ag, p = self.config, self._alpha_g, self.system.p
+        c, ag = self.config, self._alpha_g
         f, ur, z = fhat.tolist(), u_ref.tolist(), instrument.tolist()
-        # the whole block (S_fu ... gamma_std, one row of p values per part) read and written in one go
-        block = st[self._gamma_block].reshape(-1, p)
-        rows = block.tolist()
-        (s_fz, s_uz, weight, bf, bu, bk, vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, gamma,
-         gamma_hat, std) = rows  # weight: each window's total
-        lam1 = self._lam1
-        u2, lam2 = c.u_min ** 2, self._lam2
-        for i in range(p):
-            weight[i] = ag * weight[i] + 1.0
+        u2, gamma_max, n_batch = c.u_min ** 2, c.gamma_max, self._batch
+        lam1, lam2 = self._lam1, self._lam2
+        for i in actuators:
+            part = self._gamma_cols[i]  # actuator i's values of S_fu ... gamma_std, in layout order
+            (s_fz, s_uz, weight, bf, bu, bk, vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, gamma, _,
+             std) = st[part].tolist()  # weight: the window's total
+            weight = ag * weight + 1.0
             fz, uz = f[i] * z[i], ur[i] * z[i]
-            s_fz[i] = ag * s_fz[i] + fz
-            s_uz[i] = ag * s_uz[i] + uz
-            if s_uz[i] > weight[i] * u2:  # guard: mean of u z over the window above u_min^2
-                gamma[i] = min(max(-s_fz[i] / s_uz[i], 0.0), c.gamma_max)
-            bf[i] += fz
-            bu[i] += uz
-            bk[i] += 1.0
-            if bk[i] >= self._batch:  # a batch is complete: into the discounted sums
-                vaa[i] = lam2 * vaa[i] + bf[i] * bf[i]
-                vac[i] = lam2 * vac[i] + bf[i] * bu[i]
-                vcc[i] = lam2 * vcc[i] + bu[i] * bu[i]
-                waa[i] = lam2 * waa[i] + lam1 * bf[i] * pf[i]
-                wac[i] = lam2 * wac[i] + lam1 * (bf[i] * pu[i] + bu[i] * pf[i])
-                wcc[i] = lam2 * wcc[i] + lam1 * bu[i] * pu[i]
-                bn[i] += 1.0
-                pf[i], pu[i] = bf[i], bu[i]
-                bf[i] = bu[i] = bk[i] = 0.0
-                g = gamma[i]
-                v0 = vaa[i] + 2.0 * g * vac[i] + g * g * vcc[i]
+            s_fz = ag * s_fz + fz
+            s_uz = ag * s_uz + uz
+            if s_uz > weight * u2:  # guard: mean of u z over the window above u_min^2
+                gamma = min(max(-s_fz / s_uz, 0.0), gamma_max)
+            bf += fz
+            bu += uz
+            bk += 1.0
+            if bk >= n_batch:  # a batch is complete: into the discounted sums
+                vaa = lam2 * vaa + bf * bf
+                vac = lam2 * vac + bf * bu
+                vcc = lam2 * vcc + bu * bu
+                waa = lam2 * waa + lam1 * bf * pf
+                wac = lam2 * wac + lam1 * (bf * pu + bu * pf)
+                wcc = lam2 * wcc + lam1 * bu * pu
+                bn += 1.0
+                pf, pu = bf, bu
+                bf = bu = bk = 0.0
+                v0 = vaa + 2.0 * gamma * vac + gamma * gamma * vcc
                 # floor: a sampling-noise-negative lag term must not claim certainty
-                var = max(v0 + 2.0 * (waa[i] + g * wac[i] + g * g * wcc[i]), VAR_FLOOR * v0, 0.0)
-                std[i] = (sqrt(var) / s_uz[i] if bn[i] >= MIN_BATCHES and s_uz[i] > weight[i] * u2
-                          else GAMMA_STD_UNKNOWN)
-        if report is not None:
-            for i, on in enumerate(report):
-                gamma_hat[i] = gamma[i] * on
-                if not on > 0:
-                    std[i] = GAMMA_STD_UNKNOWN
-        block[...] = rows  # the rows were updated in place
+                var = max(v0 + 2.0 * (waa + gamma * wac + gamma * gamma * wcc), VAR_FLOOR * v0, 0.0)
+                std = sqrt(var) / s_uz if bn >= MIN_BATCHES and s_uz > weight * u2 else GAMMA_STD_UNKNOWN
+            st[part] = (s_fz, s_uz, weight, bf, bu, bk, vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, gamma, gamma,
+                        std)
 
     def outputs(self, st: np.ndarray) -> DiagnosisOutputs:
         """Outputs of a state after a step (residuals, alarms and ``xhat`` are those of t_k)."""

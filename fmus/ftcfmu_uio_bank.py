@@ -12,6 +12,10 @@ core).  At a communication point ``t_k`` with inputs ``y_k`` (measurement) and
   stores ``r_norm``, ``alarm``, ``isolated``, ``detection_time``, ``alarm_time``, ``f_hat``,
   ``gamma_hat``: these change only in ``do_step`` (no direct feedthrough).
 
+Both groups are declared back to back, so that each is one contiguous segment
+of the slave's I/O buffer: a refresh is one product into it
+(:meth:`Diagnoser.instant`), a step's outputs one gather from the diagnoser state.
+
 The observers are designed for the sampling period ``h``; a communication step
 of another size fails (fmi2Discard) with a message naming both.
 """
@@ -167,11 +171,38 @@ class UioBank(FtcSlave):
 
     # ------------------------------------------------------------ instantaneous
     def refresh_outputs(self) -> None:
-        """x_hat and the residuals from the current observer state and the current ``y`` input."""
+        """The residuals and x_hat from the current observer state and the current ``y`` input."""
         if self.diag is not None:
-            inst = self.diag.instant(self.dstate, self.y)
-            self.x_hat[:] = inst[:N]
-            self.r_flat[:] = inst[N:]
+            self.diag.instant(self.dstate, self.y, out=self._instant_out)
+
+    def _segment(self, names: list[str]) -> np.ndarray:
+        """The I/O buffer's view of the variables ``names``, which must be declared back to back in this order."""
+        by_name = {v.name: vr for vr, v in self.vars.items()}
+        at = [self._buf_index[by_name[name]] for name in names]
+        if at != list(range(at[0], at[0] + len(at))):
+            raise RuntimeError(f"{type(self).__name__}: outputs {names[0]} .. {names[-1]} are not back to back "
+                               "in the I/O buffer")
+        return self._buf[at[0]:at[0] + len(at)]
+
+    def _bind_outputs(self) -> None:
+        """Where the outputs come from (for the designed diagnoser) and go to in the I/O buffer."""
+        s, lay = self.diag.system, self.diag.layout
+        inst = [f"r{i + 1}[{k + 1}]" for i in range(s.p) for k in range(s.m)] + [f"x_hat[{j + 1}]" for j in range(s.n)]
+        self._instant_out = self._segment(inst)  # Diagnoser.instant's order: residuals, then xhat
+        names, index = [], []
+        for name, part in (("r_norm", "norm_f"), ("alarm", "alarm"), ("isolated", "isolated"),
+                           ("detection_time", "t_det"), ("alarm_time", "t_alarm"), ("f_hat", "fhat"),
+                           ("gamma_hat", "gamma_hat"), ("gamma_std", "gamma_std")):
+            at = getattr(lay, part)
+            if isinstance(at, int):
+                names.append(name)
+                index.append(at)
+            else:
+                names += [f"{name}[{i + 1}]" for i in range(at.stop - at.start)]
+                index += range(at.start, at.stop)
+        self._step_out, self._step_index = self._segment(names), np.array(index, dtype=np.intp)
+        self._times_out = self._segment(["detection_time"] + [f"alarm_time[{i + 1}]" for i in range(s.p)])
+        self._not_yet = np.zeros(self._times_out.size, dtype=bool)  # scratch: which times are nan
 
     # ------------------------------------------------------------ configuration
     def exit_initialization_mode(self):
@@ -209,22 +240,17 @@ class UioBank(FtcSlave):
         except ModelError as exc:
             raise self.config_error(f"observer design: {exc}") from None
         self.dstate = self.diag.initial_state()
+        self._bind_outputs()
         self._stale = True
 
     # ------------------------------------------------------------------ stepping
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if not self.step_size_ok(step_size, self.h, "observer design period"):
+        if step_size != self.h and not self.step_size_ok(step_size, self.h, "observer design period"):
             return False
         st = self.dstate = self.diag.step(self.dstate, current_time, self.y, self.u)
-        lay = self.diag.layout
-        self.r_norm[:] = st[lay.norm_f]
-        self.alarm[:] = st[lay.alarm]
-        self.f_hat[:] = st[lay.fhat]
-        self.gamma_hat[:] = st[lay.gamma_hat]
-        self.gamma_std[:] = st[lay.gamma_std]
-        t_det = st[lay.t_det]
-        self.status[:] = st[lay.isolated], (-1.0 if t_det != t_det else t_det)  # nan: not detected
-        ta = st[lay.t_alarm]
-        self.alarm_time[:] = np.where(ta == ta, ta, -1.0)
+        self._step_out[:] = st[self._step_index]  # r_norm ... gamma_std in one gather
+        times, not_yet = self._times_out, self._not_yet
+        np.isnan(times, out=not_yet)
+        np.copyto(times, -1.0, where=not_yet)  # nan (no alarm yet): -1
         self._stale = True
         return True

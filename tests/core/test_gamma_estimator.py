@@ -58,7 +58,7 @@ def test_least_squares_equals_batch_weighted_lstsq(order):
     L, d, k, lam = diag.layout, diag._wd, diag._wk, np.exp(-H / 0.05)
     assert (d, k) == ((2, 1) if order else (3, 2))
     st = diag.initial_state()
-    st[L.alarm] = [0.0, 1.0]  # only actuator 2 is estimated
+    st[L.alarm] = [0.0, 1.0]  # only actuator 2 (alarmed) is estimated
     rng = np.random.default_rng(3)
     T = 120
     X = rng.standard_normal((T, k, d))  # k whitened residual coordinates per sample
@@ -69,7 +69,7 @@ def test_least_squares_equals_batch_weighted_lstsq(order):
         st[L.phi_w.start + k:L.phi_w.start + 2 * k] = X[t, :, 0]
         st[L.chi_w.start + k * r:L.chi_w.start + 2 * k * r] = X[t, :, 1:].ravel()  # actuator 2's nuisance
         st[L.rho_w.start + k:L.rho_w.start + 2 * k] = y[t]
-        diag._residual_gamma(st)
+        diag._residual_gamma(st, [1])
     w = np.repeat(lam ** np.arange(T - 1, -1, -1.0), k)  # weight of each row at the end
     Xr, yr = X.reshape(T * k, d), y.ravel()
     theta = np.linalg.lstsq(Xr * np.sqrt(w)[:, None], yr * np.sqrt(w), rcond=None)[0]
