@@ -313,7 +313,7 @@ class Diagnoser:
         self._make_layout()
         self._make_maps()
         L = self.layout  # the hot path's index lookups, once
-        self._k, self._have_prev, self._fhat, self._u_prev, self._u_prev2 = L.k, L.have_prev, L.fhat, L.u_prev, L.u_prev2
+        self._k, self._have_prev, self._fhat, self._u_prev2 = L.k, L.have_prev, L.fhat, L.u_prev2
 
     def _design_whiteners(self) -> None:
         """Steady-state Kalman predictor of each bank residual's noise (the 'residual' estimator).
@@ -352,8 +352,11 @@ class Diagnoser:
         s, p = self.system, self.system.p
         parts = [  # the linear part, written by the step map in one go:
                  ("w_bank", sum(b.order for b in self.bank)), ("w_full", self.full.order),  # observers
-                 ("w_prev", self.full.order), ("x2_prev", self.full.q), ("u_prev", p), ("u_prev2", p),  # memory
-                 ("residuals", p * s.m), ("xhat", s.n), ("fhat", p)]  # evaluations at t_k
+                 ("w_prev", self.full.order), ("x2_prev", self.full.q),  # memory
+                 ("residuals", p * s.m), ("xhat", s.n),  # evaluations at t_k
+                 # u_k, u_{k-1} and the fault estimate of t_{k-1} (eq. 22): the gamma ratio reads the
+                 # last two in one go
+                 ("u_prev", p), ("u_prev2", p), ("fhat", p)]
         if self.config.method == "residual":  # its linear filters, per bank observer (class docstring)
             r, k, d = self._wr, self._wk, self._wd
             parts += [("wh_r", p * r), ("delta", p * r), ("nu", p * r * r),  # states
@@ -364,12 +367,14 @@ class Diagnoser:
                  # above: consecutive samples above threshold, counted only with a hold time
                  ("r_f", p * s.m), ("norm_f", p), ("above", p), ("alarm", p), ("t_det", None), ("isolated", None),
                  ("t_alarm", p),  # per-observer latch time (nan before): sequential faults
-                 ("S_fu", p), ("S_uu", p), ("S_w", p),
-                 # batch means of the gamma standard error: current batch sums and sample count,
-                 # discounted sums of the batch products, number of batches
-                 ("B_fz", p), ("B_uz", p), ("B_k", p), ("V_aa", p), ("V_ac", p), ("V_cc", p), ("B_n", p),
-                 ("P_fz", p), ("P_uz", p), ("W_aa", p), ("W_ac", p), ("W_cc", p),  # previous batch, lag-1 sums
-                 ("gamma", p), ("gamma_hat", p), ("gamma_std", p)]
+                 # the gamma window, updated at every sample: its sums and total weight, the current
+                 # batch's sums and sample count (batch means of the standard error), gamma and its report
+                 ("S_fu", p), ("S_uu", p), ("S_w", p), ("B_fz", p), ("B_uz", p), ("B_k", p),
+                 ("gamma", p), ("gamma_hat", p),
+                 # updated once a batch: discounted sums of the batch products, number of batches,
+                 # previous batch and lag-1 sums, the standard error
+                 ("V_aa", p), ("V_ac", p), ("V_cc", p), ("B_n", p),
+                 ("P_fz", p), ("P_uz", p), ("W_aa", p), ("W_ac", p), ("W_cc", p), ("gamma_std", p)]
         if self.config.method == "residual":  # weighted least squares: information, its square-weight twin
             parts += [("J", p * d * d), ("J2", p * d * d), ("bv", p * d), ("n_obs", p)]
         if self.config.method in ("filtered", "ydot"):
@@ -378,12 +383,15 @@ class Diagnoser:
             parts += [("rb_s", self.mismatch.order), ("rb_x", s.n), ("rb_u", p), ("rb_f", p * s.m),
                       ("threshold_now", p)]
         self.layout = Layout(parts)
-        # the gamma estimator's parts (S_fu ... gamma_std, p values each): actuator i's values are
-        # every p-th entry from S_fu[i] (one read and one store per alarmed actuator, _estimate_gamma)
-        block = self.layout.span("S_fu", "gamma_std")
-        self._gamma_cols = tuple(slice(block.start + i, block.stop, p) for i in range(p))
+        # the gamma estimator's parts (p values each): the window's, updated at every sample, and the
+        # batch products'; actuator i's values are every p-th entry from [i] (one read, one store)
+        window, batch = self.layout.span("S_fu", "gamma_hat"), self.layout.span("V_aa", "gamma_std")
+        self._window_cols = tuple(slice(window.start + i, window.stop, p) for i in range(p))
+        self._batch_cols = tuple(slice(batch.start + i, batch.stop, p) for i in range(p))
         # ... and what a restart at actuator i's alarm sets them to: all 0, gamma_std unknown
-        self._gamma_restart = (0.0,) * (len(range(block.start, block.stop, p)) - 1) + (GAMMA_STD_UNKNOWN,)
+        self._window_restart = (0.0,) * len(range(window.start, window.stop, p))
+        self._batch_restart = (0.0,) * (len(range(batch.start, batch.stop, p)) - 1) + (GAMMA_STD_UNKNOWN,)
+        self._gamma_inputs = self.layout.span("u_prev2", "fhat")  # after a step: u_{k-1}, fhat_{k-1}
         if self.mismatch is not None:  # [|x_{k-1}|; |u_{k-1}|], adjacent: one product per step
             self._rb_xu = self.layout.span("rb_x", "rb_u")
         self.state_size = self.layout.size
@@ -447,9 +455,10 @@ class Diagnoser:
         self._xhat_map = self.instant_map[p * m:]  # its xhat rows alone
         # residual norms: sum of squares per observer as one product
         self._block_sum = np.kron(np.eye(p), np.ones(m))
+        self._squares = np.zeros(p * m)  # scratch: squared residual entries (_latch_alarms)
         self._z = np.zeros(cols.size)  # scratch input of the step map (overwritten each step)
         self._zi = np.zeros(w.stop + m)  # scratch input of the instantaneous map
-        self._squares = np.zeros(p * m)  # scratch: squared residual entries (_latch_alarms)
+        self._w, self._zi_y = w, slice(w.stop, w.stop + m)
 
     def _residual_rows(self, M: np.ndarray, cols: Layout) -> None:
         """The 'residual' estimator's filters in the step map (class docstring), per bank observer i.
@@ -493,26 +502,24 @@ class Diagnoser:
         return st
 
     # ------------------------------------------------------- instantaneous maps
-    def _instant_input(self, state: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """The instantaneous maps' input ``[w_bank, w_full, y]`` (a scratch vector, overwritten by the next call)."""
-        zi, nw = self._zi, self._zi.size - self.system.m
-        zi[:nw] = state[:nw]
-        zi[nw:] = y
-        return zi
-
     def instant(self, state: np.ndarray, y: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """``[residuals (p*m), xhat (n)]`` at the current sample (direct feedthrough of ``y``).
 
         ``out``: a contiguous (p*m + n,) array to write them into (returned), e.g. an FMU's output buffer.
         """
-        zi = self._instant_input(state, y)
+        zi, w = self._zi, self._w  # zi = [w_bank, w_full, y]
+        zi[w] = state[w]
+        zi[self._zi_y] = y
         if out is None:
             return self.instant_map @ zi
         return np.dot(self.instant_map, zi, out=out)
 
     def xhat(self, state: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Eq. (21) from the current full-observer state and ``y`` (direct feedthrough)."""
-        return self._xhat_map @ self._instant_input(state, y)
+        zi, w = self._zi, self._w
+        zi[w] = state[w]
+        zi[self._zi_y] = y
+        return self._xhat_map @ zi
 
     def residuals(self, state: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Residual vectors ``r_i = y - C xhat_i`` of the bank, shape (p, m)."""
@@ -547,14 +554,17 @@ class Diagnoser:
         elif method == "discrete":
             have = self._discrete_fault(st, state)
             if alarmed and have:
-                u_prev = state[self._u_prev]  # the instrument is u_{k-2}, uncorrelated with the noise in fhat_{k-1}
-                self._estimate_gamma(st, st[self._fhat], u_prev, state[self._u_prev2] if have >= 2 else u_prev,
+                p = self.system.p
+                ref = st[self._gamma_inputs].tolist()  # u_{k-1}, fhat_{k-1}
+                u_ref = ref[:p]  # the instrument: u_{k-2}, uncorrelated with the noise in fhat_{k-1}
+                self._estimate_gamma(st, ref[p:], u_ref, state[self._u_prev2].tolist() if have >= 2 else u_ref,
                                      alarmed)
         else:
             fhat, u_ref = self._filtered_fault(st, y, u, ydot)
             st[self.layout.fhat] = fhat
             if alarmed:
-                self._estimate_gamma(st, fhat, u_ref, u_ref, alarmed)
+                u_ref = u_ref.tolist()
+                self._estimate_gamma(st, fhat.tolist(), u_ref, u_ref, alarmed)
         st[self._k] += 1.0
         return st
 
@@ -622,7 +632,8 @@ class Diagnoser:
             for i in newly:
                 st[L.alarm.start + i] = 1.0
                 st[L.t_alarm.start + i] = t
-                st[self._gamma_cols[i]] = self._gamma_restart  # actuator i's gamma window restarts at its alarm
+                st[self._window_cols[i]] = self._window_restart  # actuator i's gamma window restarts at its alarm
+                st[self._batch_cols[i]] = self._batch_restart
             alarmed = sorted(alarmed + newly)
             st[L.isolated] = alarmed[0] + 1 if len(alarmed) == 1 else -1
             if st[L.t_det] != st[L.t_det]:  # first alarm
@@ -738,7 +749,7 @@ class Diagnoser:
         wc[:] = self._wc_Phi @ wc + self._wc_G @ y
         return fhat, u_ref
 
-    def _estimate_gamma(self, st: np.ndarray, fhat: np.ndarray, u_ref: np.ndarray, instrument: np.ndarray,
+    def _estimate_gamma(self, st: np.ndarray, fhat: list[float], u_ref: list[float], instrument: list[float],
                         actuators: list[int]) -> None:
         """Eq. (24) corrected: ``gamma = -S(f z) / S(u z)`` over an exponential window (plain floats).
 
@@ -759,23 +770,24 @@ class Diagnoser:
         that could never reach a reported value.
         """
         c, ag = self.config, self._alpha_g
-        f, ur, z = fhat.tolist(), u_ref.tolist(), instrument.tolist()
         u2, gamma_max, n_batch = c.u_min ** 2, c.gamma_max, self._batch
         lam1, lam2 = self._lam1, self._lam2
         for i in actuators:
-            part = self._gamma_cols[i]  # actuator i's values of S_fu ... gamma_std, in layout order
-            (s_fz, s_uz, weight, bf, bu, bk, vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, gamma, _,
-             std) = st[part].tolist()  # weight: the window's total
+            window = self._window_cols[i]  # actuator i's values of S_fu ... gamma_hat, in layout order
+            s_fz, s_uz, weight, bf, bu, bk, gamma, _ = st[window].tolist()  # weight: the window's total
             weight = ag * weight + 1.0
-            fz, uz = f[i] * z[i], ur[i] * z[i]
+            fz, uz = fhat[i] * instrument[i], u_ref[i] * instrument[i]
             s_fz = ag * s_fz + fz
             s_uz = ag * s_uz + uz
             if s_uz > weight * u2:  # guard: mean of u z over the window above u_min^2
-                gamma = min(max(-s_fz / s_uz, 0.0), gamma_max)
+                ratio = -s_fz / s_uz
+                gamma = 0.0 if ratio < 0.0 else gamma_max if ratio > gamma_max else ratio  # clip (min, max calls cost more)
             bf += fz
             bu += uz
             bk += 1.0
             if bk >= n_batch:  # a batch is complete: into the discounted sums
+                batch = self._batch_cols[i]  # V_aa ... gamma_std
+                vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, std = st[batch].tolist()
                 vaa = lam2 * vaa + bf * bf
                 vac = lam2 * vac + bf * bu
                 vcc = lam2 * vcc + bu * bu
@@ -789,8 +801,8 @@ class Diagnoser:
                 # floor: a sampling-noise-negative lag term must not claim certainty
                 var = max(v0 + 2.0 * (waa + gamma * wac + gamma * gamma * wcc), VAR_FLOOR * v0, 0.0)
                 std = sqrt(var) / s_uz if bn >= MIN_BATCHES and s_uz > weight * u2 else GAMMA_STD_UNKNOWN
-            st[part] = (s_fz, s_uz, weight, bf, bu, bk, vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, gamma, gamma,
-                        std)
+                st[batch] = vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, std
+            st[window] = s_fz, s_uz, weight, bf, bu, bk, gamma, gamma  # gamma_hat = gamma: reported
 
     def outputs(self, st: np.ndarray) -> DiagnosisOutputs:
         """Outputs of a state after a step (residuals, alarms and ``xhat`` are those of t_k)."""

@@ -85,6 +85,7 @@ class UioBank(FtcSlave):
         self.noise_bound = np.zeros(M)
         self.dstate = None
         self.diag = None
+        self._start_time = 0.0
 
         real_matrix(self, "A", "A", description="plant state matrix A the observers are designed for")
         real_matrix(self, "B", "B", description="plant actuator matrix B")
@@ -203,8 +204,13 @@ class UioBank(FtcSlave):
         self._step_out, self._step_index = self._segment(names), np.array(index, dtype=np.intp)
         self._times_out = self._segment(["detection_time"] + [f"alarm_time[{i + 1}]" for i in range(s.p)])
         self._not_yet = np.zeros(self._times_out.size, dtype=bool)  # scratch: which times are nan
+        # every latched time is >= the start time: from -1 on, max(t, -1) = t, one call maps nan to -1
+        self._times_fmax = self._start_time >= -1.0
 
     # ------------------------------------------------------------ configuration
+    def setup_experiment(self, start_time: float, stop_time: float | None = None, tolerance: float | None = None):
+        self._start_time = float(start_time)
+
     def exit_initialization_mode(self):
         self.check_finite_parameters()
         code = int(self.estimator)
@@ -249,8 +255,10 @@ class UioBank(FtcSlave):
             return False
         st = self.dstate = self.diag.step(self.dstate, current_time, self.y, self.u)
         self._step_out[:] = st[self._step_index]  # r_norm ... gamma_std in one gather
-        times, not_yet = self._times_out, self._not_yet
-        np.isnan(times, out=not_yet)
-        np.copyto(times, -1.0, where=not_yet)  # nan (no alarm yet): -1
+        times = self._times_out  # nan (no alarm yet): -1
+        if self._times_fmax:
+            np.fmax(times, -1.0, out=times)  # fmax ignores nan
+        else:
+            np.copyto(times, -1.0, where=np.isnan(times, out=self._not_yet))
         self._stale = True
         return True
