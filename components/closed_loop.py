@@ -65,6 +65,8 @@ def simulate_closed_loop(plant: DiscretePlant, diag: Diagnoser, ctrl: Accommodat
     ds, cs = diag.initial_state(), ctrl.initial_state()
     ydot_needed = diag.config.method == "ydot"
     X, Y, U, XH, GAMMA = (rec[name] for name in ("x", "y", "u", "xhat", "gamma"))
+    gamma_hat, alarm, gamma_std = L.gamma_hat, L.alarm, L.gamma_std
+    active = ctrl.active(cs)  # the mode changes only on a step that says so (Accommodator.update)
     for k in range(T):
         t = t0 + k * h
         y = plant.output(x, plant.draw_noise(rng))
@@ -72,16 +74,17 @@ def simulate_closed_loop(plant: DiscretePlant, diag: Diagnoser, ctrl: Accommodat
         u = ctrl.control(cs, xh)
         g = plant.gamma(t)
         X[k], Y[k], U[k], XH[k], GAMMA[k] = x, y, u, xh, g
-        mode[k] = ctrl.active(cs)
+        mode[k] = active
         if k == nsteps:
             break
-        # the controller sees the diagnoser outputs of the previous step
-        cs = ctrl.step(cs, t, ds[L.gamma_hat], ds[L.alarm], g if oracle else None, ds[L.gamma_std])
+        # the controller sees the diagnoser outputs of the previous step; cs is this loop's own vector
+        if ctrl.update(cs, t, ds[gamma_hat], ds[alarm], g if oracle else None, ds[gamma_std]):
+            active = ctrl.active(cs)
         ds = diag.step(ds, t, y, u, s.C @ plant.derivative(x, u, t) if ydot_needed else None)
         D[k] = ds
         x = plant.step(x, u, t, h)
     if nsteps > 0:  # the last row is not stepped: it holds the latest estimates and alarms
-        for part in (L.gamma_hat, L.alarm, L.gamma_std):
+        for part in (gamma_hat, alarm, gamma_std):
             D[nsteps, part] = D[nsteps - 1, part]
     return ClosedLoopResult(
         t=t0 + h * np.arange(T), mode=mode, gamma_hat=D[:, L.gamma_hat], fhat=D[:, L.fhat],

@@ -261,19 +261,26 @@ class Activation:
         return st
 
     def update(self, st: np.ndarray, t: float, gamma_hat: np.ndarray, isolated: np.ndarray,
-               gamma_true: np.ndarray | None = None, gamma_std: np.ndarray | None = None) -> None:
-        """:meth:`step` in place on ``st`` (for a caller that owns a fresh copy)."""
+               gamma_true: np.ndarray | None = None, gamma_std: np.ndarray | None = None) -> bool:
+        """:meth:`step` in place on ``st`` (for a caller that owns a fresh copy).
+
+        Returns
+        -------
+        bool
+            True when an actuator's accommodation switched on at ``t`` (``active``,
+            ``t_act``, ``active_i`` or ``t_act_i`` changed), False otherwise.
+        """
         c, L = self.config, self.layout
         if c.test == "never":
-            return
+            return False
         act = st[L.active_i]
         count = st[L.count]
         # isolated, not yet accommodated (plain floats: on most samples there is nothing else to do)
-        waiting = [x > 0.5 and not a for x, a in zip(np.asarray(isolated, float).tolist(), act.tolist())]
-        iso = np.array(waiting) if any(waiting) else None
-        if iso is None:
+        waiting = [x > 0.5 and not a for x, a in zip(np.asarray(isolated).tolist(), act.tolist())]
+        if not any(waiting):
             count[:] = 0.0  # the window only counts samples since isolation
-            return
+            return False
+        iso = np.array(waiting)
         count[~iso] = 0
         g = np.asarray(gamma_hat, float)
         ring = st[L.ring].reshape(self.nwin, self.p)
@@ -298,11 +305,13 @@ class Activation:
             fire = iso & (np.abs(np.asarray(gamma_true, float) - g) <= c.delta_th)
         if c.confirmed and c.test != "oracle" and fire.any():
             fire &= self._confirmed(iso, g, gamma_std)
-        if fire.any():
-            act[fire] = 1.0
-            st[L.t_act_i][fire] = t
-            if not st[L.active]:
-                st[L.active], st[L.t_act] = 1.0, t
+        if not fire.any():
+            return False
+        act[fire] = 1.0
+        st[L.t_act_i][fire] = t
+        if not st[L.active]:
+            st[L.active], st[L.t_act] = 1.0, t
+        return True
 
     def _confirmed(self, iso: np.ndarray, g: np.ndarray, gamma_std) -> np.ndarray:
         """Isolated and confirmed (see :class:`ActivationConfig` ``confirmed``), per actuator."""
@@ -341,6 +350,8 @@ class Accommodator:
         self._active_i = slice(a0 + al.active_i.start, a0 + al.active_i.stop)
         self._t_act_i = slice(a0 + al.t_act_i.start, a0 + al.t_act_i.stop)
         self._Gne = d.Gn @ d.e  # nominal feedforward G_n e
+        self._Kn = np.ascontiguousarray(d.Kn)  # ndarray.dot needs contiguous operands for BLAS
+        self._scale = self.layout.scale
 
     def initial_state(self) -> np.ndarray:
         L = self.layout
@@ -356,7 +367,18 @@ class Accommodator:
 
     def control(self, st: np.ndarray, xhat: np.ndarray) -> np.ndarray:
         """``u = G e - K xhat`` with the gains in force (direct feedthrough of xhat)."""
-        return st[self.layout.scale] * (self._Gne - self.design.Kn @ xhat)
+        # ndarray.dot: the same BLAS product as `@` for a matrix-vector pair, at a third of the call cost
+        return st[self._scale] * (self._Gne - self._Kn.dot(xhat))
+
+    def control_into(self, st: np.ndarray, xhat: np.ndarray, out: np.ndarray) -> None:
+        """:meth:`control` written into ``out`` (p,), C-contiguous, not overlapping ``xhat``.
+
+        The same operations in the same order as :meth:`control` (the same bits),
+        without a temporary array.
+        """
+        self._Kn.dot(xhat, out)
+        np.subtract(self._Gne, out, out)
+        out *= st[self._scale]
 
     def active(self, st: np.ndarray) -> bool:
         return bool(st[self._active])
@@ -375,14 +397,29 @@ class Accommodator:
     def step(self, st: np.ndarray, t: float, gamma_hat: np.ndarray, isolated: np.ndarray,
              gamma_true: np.ndarray | None = None, gamma_std: np.ndarray | None = None) -> np.ndarray:
         """Update activation and, once active, the gains from ``gamma_hat`` at ``t`` (pure)."""
-        L = self.layout
         new = st.copy()
-        self._act.update(new[L.activation], t, gamma_hat, isolated, gamma_true, gamma_std)
-        if new[self._active]:
-            # accommodated actuators only, each from its own activation (plain floats: p values)
-            g = [gh * a for gh, a in zip(np.asarray(gamma_hat, float).tolist(), new[self._active_i].tolist())]
-            if self.design.admits(g):
-                new[L.scale] = [1.0 / (1.0 - x) for x in g]
-            else:
-                new[L.refusals] += 1
+        self.update(new, t, gamma_hat, isolated, gamma_true, gamma_std)
         return new
+
+    def update(self, st: np.ndarray, t: float, gamma_hat: np.ndarray, isolated: np.ndarray,
+               gamma_true: np.ndarray | None = None, gamma_std: np.ndarray | None = None) -> bool:
+        """:meth:`step` in place on ``st`` (for a caller that owns it, e.g. the FMU).
+
+        Returns
+        -------
+        bool
+            True when the mode, an activation time or the refusal count changed
+            (the discrete outputs :meth:`active`, :meth:`activation_time`,
+            :meth:`activation_times`, :meth:`refusals`); the gain scale may change
+            on any sample once active.
+        """
+        changed = self._act.update(st[self.layout.activation], t, gamma_hat, isolated, gamma_true, gamma_std)
+        if st[self._active]:
+            # accommodated actuators only, each from its own activation (plain floats: p values)
+            g = [gh * a for gh, a in zip(np.asarray(gamma_hat).tolist(), st[self._active_i].tolist())]
+            if self.design.admits(g):
+                st[self._scale] = [1.0 / (1.0 - x) for x in g]
+            else:
+                st[self.layout.refusals] += 1
+                changed = True
+        return changed

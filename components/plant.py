@@ -156,6 +156,7 @@ class DiscretePlant:
     config: PlantConfig
     _maps: dict = field(default_factory=dict, init=False, repr=False)
     _segments: dict = field(default_factory=dict, init=False, repr=False)
+    _gammas: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         bps = {b for f in self.config.faults for b in f.breakpoints}
@@ -171,17 +172,31 @@ class DiscretePlant:
         self._slope_ramp = np.divide(self._mag, self._ramp, out=np.zeros(p), where=self._ramping)
         dist = self.config.disturbance
         self._bias = np.zeros(self.config.system.l) if dist is None else dist.bias
+        self._C = np.ascontiguousarray(self.config.system.C)  # ndarray.dot needs contiguous operands for BLAS
         std = self.config.noise_std
+        # all-zero noise: one shared zero sample, which output() does not add (C x + 0 is C x)
         self._noiseless = None if np.any(std) else np.zeros_like(std)
         if self._noiseless is not None:
             self._noiseless.setflags(write=False)
 
     # ------------------------------------------------------------------ model
     def gamma(self, t: float) -> np.ndarray:
-        """Loss-of-effectiveness vector ``gamma(t)`` (p,)."""
-        g = np.zeros(self.config.system.p)
-        for f in self.config.faults:
-            g[f.actuator] = f.gamma(t)
+        """Loss-of-effectiveness vector ``gamma(t)`` (p,), read-only.
+
+        Between two breakpoints, outside a ramp, ``gamma`` is constant: it is
+        evaluated once per such segment (at its first ``t``; ``ActuatorFault.gamma``
+        compares ``t`` with the same breakpoints, so any ``t`` of the segment gives
+        the same vector) and the cached vector is returned.
+        """
+        seg = bisect.bisect_right(self._breakpoints, t)  # exact: t on a breakpoint is past it
+        g = self._gammas.get(seg)
+        if g is None:
+            g = np.zeros(self.config.system.p)
+            for f in self.config.faults:
+                g[f.actuator] = f.gamma(t)
+            g.setflags(write=False)
+            if not np.any((t >= self._onset) & self._ramping & (t < self._onset + self._ramp)):
+                self._gammas[seg] = g
         return g
 
     def piece_maps(self, disturbed: bool, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -214,7 +229,8 @@ class DiscretePlant:
         if seg == len(self._breakpoints) or self._breakpoints[seg] >= t + h - eps:
             Phi, Bu, c = self.segment_map(seg, t, h)
             if Phi is not None:
-                return Phi @ x + Bu @ u + c
+                # ndarray.dot: the BLAS product `@` makes for a matrix-vector pair, at a third of the call cost
+                return Phi.dot(x) + Bu.dot(u) + c
         return self._step_pieces(x, u, t, h)
 
     def segment_map(self, seg: int, t: float, h: float):
@@ -256,8 +272,14 @@ class DiscretePlant:
 
     def output(self, x: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         """``y = C x (+ noise)``."""
-        y = self.config.system.C @ x
-        return y if noise is None else y + noise
+        y = self._C.dot(x)
+        return y if noise is None or noise is self._noiseless else y + noise
+
+    def output_into(self, x: np.ndarray, noise: np.ndarray | None, out: np.ndarray) -> None:
+        """:meth:`output` written into ``out`` (m,), C-contiguous, not overlapping ``x`` (same bits)."""
+        self._C.dot(x, out)
+        if noise is not None and noise is not self._noiseless:
+            out += noise
 
     def noise_rng(self) -> np.random.Generator:
         """A fresh, seeded generator for the measurement noise."""

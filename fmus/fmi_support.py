@@ -454,7 +454,9 @@ class FtcSlave(Fmi2Slave):
         for name in cls._logged_methods:
             fn = cls.__dict__.get(name)
             if fn is not None and not getattr(fn, "_ftcfmu_wrapped", False):
-                setattr(cls, name, _log_exceptions(fn))
+                setattr(cls, name, _log_exceptions(fn, mark_stale=name == "do_step"))
+        # the slave's own do_step, for _ftcfmu_step (which logs and refreshes itself)
+        cls._ftcfmu_do_step = getattr(cls.do_step, "__wrapped__", cls.do_step)
 
     # -- I/O buffer ----------------------------------------------------------
     def bind_buffer(self) -> None:
@@ -538,15 +540,32 @@ class FtcSlave(Fmi2Slave):
                 (self._buf, self._flags))
 
     def _ftcfmu_refresh(self) -> None:
-        """Refresh the outputs for the wrapper's read (the inputs or the state changed)."""
+        """Refresh the outputs for the wrapper's read (the inputs or the state changed).
+
+        Slaves override :meth:`refresh_outputs`, not this (:meth:`_ftcfmu_step` does
+        the same two things itself).
+        """
         self.refresh_outputs()
         self._flags[0] = 0
 
     def _ftcfmu_step(self, current_time: float, step_size: float) -> bool:
-        """``fmi2DoStep`` for the wrapper: the step, then the outputs a read right after it sees."""
-        ok = self.do_step(current_time, step_size)
-        if ok:
-            self._ftcfmu_refresh()  # same inputs as the read that follows, unless inputs are set first
+        """``fmi2DoStep`` for the wrapper: the step, then the outputs a read right after it sees.
+
+        The hot path: one Python call per step, so it calls the slave's own ``do_step``
+        (not the logging wrapper ``__init_subclass__`` puts around it), logs an
+        escaping exception as that wrapper does, and refreshes the outputs in line.
+        """
+        try:
+            ok = self._ftcfmu_do_step(current_time, step_size)
+        except Exception as exc:
+            self._flags[0] = self.STALE_ALL  # a step that raised may have changed part of the state
+            _log_exception(self, "do_step", exc)
+            raise
+        if ok:  # same inputs as the read that follows, unless inputs are set first
+            self.refresh_outputs()
+            self._flags[0] = 0
+        else:
+            self._flags[0] = self.STALE_ALL
         return ok
 
     # -- shared checks -------------------------------------------------------
@@ -676,22 +695,34 @@ class FtcSlave(Fmi2Slave):
             raise self.config_error(condition)
 
 
-def _log_exceptions(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """Wrap a slave method so that an escaping exception is logged, then re-raised."""
+def _log_exception(slave: FtcSlave, method: str, exc: Exception) -> None:
+    """Log ``exc`` escaping ``slave.<method>`` with status error, once per exception."""
+    if not getattr(exc, "_ftcfmu_logged", False):
+        slave.log(f"{slave.instance_name}: {method} raised {type(exc).__name__}: {exc}", status=Fmi2Status.error)
+        try:
+            exc._ftcfmu_logged = True
+        except AttributeError:
+            pass
+
+
+def _log_exceptions(fn: Callable[..., Any], mark_stale: bool = False) -> Callable[..., Any]:
+    """Wrap a slave method so that an escaping exception is logged, then re-raised.
+
+    ``mark_stale`` (``do_step``): afterwards every output is stale, so that the next
+    ``get_real`` refreshes them (pythonfmu's protocol; the wrapper's
+    :meth:`FtcSlave._ftcfmu_step` refreshes them at once instead).
+    """
 
     @functools.wraps(fn)
     def wrapper(self: FtcSlave, *args: Any, **kwargs: Any) -> Any:
         try:
             return fn(self, *args, **kwargs)
         except Exception as exc:
-            if not getattr(exc, "_ftcfmu_logged", False):
-                self.log(f"{self.instance_name}: {fn.__name__} raised "
-                         f"{type(exc).__name__}: {exc}", status=Fmi2Status.error)
-                try:
-                    exc._ftcfmu_logged = True
-                except AttributeError:
-                    pass
+            _log_exception(self, fn.__name__, exc)
             raise
+        finally:
+            if mark_stale:
+                self._flags[0] = FtcSlave.STALE_ALL
 
     wrapper._ftcfmu_wrapped = True
     return wrapper

@@ -126,10 +126,13 @@ class PimController(FtcSlave):
     def refresh_outputs(self) -> None:
         """u from the gains in force and the current x_hat input (the only feedthrough output)."""
         if self.cstate is not None:
-            self.u[:] = self.ctrl.control(self.cstate, self.x_hat)
+            self.ctrl.control_into(self.cstate, self.x_hat, self.u)
 
     def _write_status(self) -> None:
-        """mode, activation times, refusals: they change only with the state (init, do_step)."""
+        """mode, activation times, refusals: at initialization and on a step that changed them.
+
+        A restored FMU state restores them with the I/O buffer they live in.
+        """
         c, st = self.ctrl, self.cstate
         t_act = c.activation_time(st)
         self.status[:] = float(c.active(st)), (-1.0 if t_act != t_act else t_act), c.refusals(st)
@@ -161,16 +164,17 @@ class PimController(FtcSlave):
         except ModelError as exc:
             raise self.config_error(f"controller parameters: {exc}") from None
         self._oracle = act.test == "oracle"
+        self._h_tol = 1e-12 * abs(self.h)  # step_size_ok's tolerance
         self.cstate = self.ctrl.initial_state()
         self._write_status()
         self._stale = True
 
     # ------------------------------------------------------------------ stepping
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if not self.step_size_ok(step_size, self.h, "sampling period"):
-            return False
-        self.cstate = self.ctrl.step(self.cstate, current_time, self.gamma_hat, self.alarm,
-                                     self.gamma_true if self._oracle else None, self.gamma_std)
-        self._write_status()
-        self._stale = True
-        return True
+        if not abs(step_size - self.h) <= self._h_tol:  # step_size_ok's test (nan fails), without the call
+            return self.step_size_ok(step_size, self.h, "sampling period")  # logs the error: False
+        # in place: cstate is this instance's own vector (an FMU state holds a copy of it)
+        if self.ctrl.update(self.cstate, current_time, self.gamma_hat, self.alarm,
+                            self.gamma_true if self._oracle else None, self.gamma_std):
+            self._write_status()
+        return True  # u is refreshed after the step (FtcSlave: the step marks it stale)

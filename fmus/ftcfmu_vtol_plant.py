@@ -138,7 +138,7 @@ class VtolPlant(FtcSlave):
     def _sample(self, t: float) -> None:
         """Outputs at communication point ``t``: one new noise sample."""
         self.noise = self.plant.draw_noise(self._rng)
-        self.y[:] = self.plant.output(self.x, self.noise)
+        self.plant.output_into(self.x, self.noise, self.y)
         self.gamma_out[:] = self.plant.gamma(t)
 
     # ------------------------------------------------------------------ stepping

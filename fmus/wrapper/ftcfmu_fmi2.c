@@ -93,6 +93,7 @@ typedef struct {
     size_t io_n;            /* length of io_index/io_kind (largest value reference + 1) */
     PyObject *io_keep;      /* the buffer and flag arrays, alive as long as we point into them */
     PyObject *m_refresh;
+    PyObject *h_obj;        /* the last step size as a Python float (call_step reuses it) */
     char **strings; /* fmi2GetString results, valid until the next call */
     size_t n_strings;
     double last_successful_time;
@@ -133,7 +134,7 @@ static void clear_strings(Comp *c)
 static void drop_instance(Comp *c)
 {
     PyObject **objs[] = {&c->inst, &c->log_queue, &c->m_set_real, &c->m_get_real, &c->m_do_step,
-                         &c->io_keep, &c->m_refresh};
+                         &c->io_keep, &c->m_refresh, &c->h_obj};
     for (size_t j = 0; j < sizeof objs / sizeof objs[0]; j++)
         if (*objs[j]) { py.Py_DecRef(*objs[j]); *objs[j] = NULL; }
     free(c->io_index);
@@ -637,10 +638,7 @@ EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], 
 /* ------------------------------------------------------------------------- */
 static fmi2Status do_step(Comp *c, double t, double h)
 {
-    PyObject *a = py.PyFloat_FromDouble(t), *b = py.PyFloat_FromDouble(h);
-    PyObject *r = a && b ? py.PyObject_CallFunctionObjArgs(c->m_do_step, a, b, NULL) : NULL;
-    if (a) py.Py_DecRef(a);
-    if (b) py.Py_DecRef(b);
+    PyObject *r = call_step(c->m_do_step, t, h, &c->h_obj);
     if (!r) {
         mark_stale(c); /* a step that raised may have changed part of the state */
         return py_fail(c, "do_step");

@@ -62,6 +62,7 @@ typedef struct {
     int visible;
     PyObject *cls, *inst, *log_queue;
     PyObject *m_set_real, *m_get_real, *m_do_step; /* set_float64, get_float64, do_step */
+    PyObject *h_obj; /* the last step size as a Python float (call_step reuses it) */
     char **strings; /* fmi3GetString results, valid until the next call */
     size_t n_strings;
     double last_successful_time;
@@ -96,7 +97,7 @@ static void clear_strings(Comp *c)
 
 static void drop_instance(Comp *c)
 {
-    PyObject **objs[] = {&c->inst, &c->log_queue, &c->m_set_real, &c->m_get_real, &c->m_do_step};
+    PyObject **objs[] = {&c->inst, &c->log_queue, &c->m_set_real, &c->m_get_real, &c->m_do_step, &c->h_obj};
     for (size_t j = 0; j < sizeof objs / sizeof objs[0]; j++)
         if (*objs[j]) { py.Py_DecRef(*objs[j]); *objs[j] = NULL; }
 }
@@ -508,10 +509,7 @@ VALUE_FUNCS(String, fmi3String, T_STRING)
 /* pythonfmu3's do_step returns an Fmi3StepResult (status, terminateSimulation, ...) or a bool */
 static fmi3Status do_step(Comp *c, double t, double h, fmi3Boolean *terminate)
 {
-    PyObject *a = py.PyFloat_FromDouble(t), *b = py.PyFloat_FromDouble(h);
-    PyObject *r = a && b ? py.PyObject_CallFunctionObjArgs(c->m_do_step, a, b, NULL) : NULL;
-    if (a) py.Py_DecRef(a);
-    if (b) py.Py_DecRef(b);
+    PyObject *r = call_step(c->m_do_step, t, h, &c->h_obj);
     if (!r) return py_fail(c, "do_step");
     fmi3Status st = fmi3OK;
     PyObject *status = py.PyObject_GetAttrString(r, "status");

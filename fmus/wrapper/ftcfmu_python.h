@@ -85,7 +85,12 @@ static struct {
 #undef X
     PyObject *None;
     PyObject *Type; /* &PyType_Type */
+    /* optional (NULL if the Python lacks it): exported since 3.9, limited API from 3.12 */
+    PyObject *(*PyObject_Vectorcall)(PyObject *, PyObject *const *, size_t, PyObject *);
 } py;
+
+/* nargsf flag of PyObject_Vectorcall: args[-1] may be overwritten (a bound method puts self there) */
+#define FTCFMU_VECTORCALL_ARGUMENTS_OFFSET ((size_t)1 << (8 * sizeof(size_t) - 1))
 
 /* Process-wide Python state: shared by all instances of this library copy. */
 static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;
@@ -119,6 +124,29 @@ static void fetch_exception(char *out, size_t size)
 }
 
 
+/* The per-step call ``step(t, h)`` of both wrappers; GIL held.  New reference, or NULL with
+ * the exception set.  The float of ``h`` is made once and kept in *h_obj while the step size
+ * repeats (floats are immutable: passing the same object again is what a Python caller does);
+ * PyObject_Vectorcall with the offset flag lets a bound method put its self in front of the
+ * arguments without copying them (the fallback, PyObject_CallFunctionObjArgs, is the same call). */
+static PyObject *call_step(PyObject *step, double t, double h, PyObject **h_obj)
+{
+    double last = *h_obj ? py.PyFloat_AsDouble(*h_obj) : 0.0;
+    if (!*h_obj || memcmp(&last, &h, sizeof h) != 0) { /* bits: -0.0 is not 0.0 here */
+        PyObject *o = py.PyFloat_FromDouble(h);
+        if (!o) return NULL;
+        if (*h_obj) py.Py_DecRef(*h_obj);
+        *h_obj = o;
+    }
+    PyObject *args[3] = {NULL, py.PyFloat_FromDouble(t), *h_obj}; /* args[0]: the offset slot */
+    if (!args[1]) return NULL;
+    PyObject *r = py.PyObject_Vectorcall
+                      ? py.PyObject_Vectorcall(step, args + 1, 2 | FTCFMU_VECTORCALL_ARGUMENTS_OFFSET, NULL)
+                      : py.PyObject_CallFunctionObjArgs(step, args[1], args[2], NULL);
+    py.Py_DecRef(args[1]);
+    return r;
+}
+
 /* ------------------------------------------------------------------------- */
 /* Python availability                                                         */
 static char *read_config(const char *resources, const char *key)
@@ -151,6 +179,8 @@ static int resolve(void *handle, const char *where)
     }
     PY_FUNCS(X)
 #undef X
+    py.PyObject_Vectorcall = (PyObject * (*)(PyObject *, PyObject *const *, size_t, PyObject *))
+        dlsym(handle, "PyObject_Vectorcall");
     py.None = (PyObject *)dlsym(handle, "_Py_NoneStruct");
     py.Type = (PyObject *)dlsym(handle, "PyType_Type");
     if (!py.None || !py.Type) {

@@ -243,3 +243,48 @@ def test_accommodator_keeps_gains_on_refusal():
     st = acc.step(st0, 0.0, np.array([0.0, 0.7]), ISO2)
     assert acc.active(st) and acc.refusals(st) == 1
     np.testing.assert_array_equal(acc.gains(st)[0], acc.gains(st0)[0])
+
+
+# ------------------------------------------------------------- in-place paths
+def _outputs(acc, st):
+    """The discrete outputs the FMU publishes, nan made comparable."""
+    return (acc.active(st), np.nan_to_num(acc.activation_time(st), nan=-1.0).item(),
+            np.nan_to_num(acc.activation_times(st), nan=-1.0).tolist(), acc.refusals(st))
+
+
+@pytest.mark.parametrize("test, ref_stable", [("settled", True), ("immediate", False), ("confident", True)])
+def test_update_reports_exactly_the_steps_that_change_the_discrete_outputs(test, ref_stable):
+    """``update`` is ``step`` in place (same bits), and its flag is True exactly when the mode, an
+    activation time or the refusal count differ before and after (observed, not re-derived)."""
+    s = vtol_system()
+    ref = paper_reference_model(s) if ref_stable else ReferenceModel(np.diag([0.5, -1.0, -2.0, -3.0]), s.B)
+    acc = Accommodator(PimDesign(s, ref, PAPER_E), ActivationConfig(test=test, window=0.005), H)
+    rng = np.random.default_rng(4)
+    pure, inplace = acc.initial_state(), acc.initial_state()
+    flags, changes = [], []
+    for k in range(60):
+        iso = np.array([float(k >= 30), float(k >= 10)])  # actuator 2 isolated from k = 10, actuator 1 from 30
+        gh = np.array([0.4, 0.6]) + (1e-4 * rng.standard_normal(2) if k % 7 else 0.0)
+        std = np.full(2, 1e-3)
+        before = _outputs(acc, pure)
+        pure = acc.step(pure, k * H, gh, iso, None, std)
+        flags.append(acc.update(inplace, k * H, gh, iso, None, std))
+        changes.append(_outputs(acc, pure) != before)
+        assert inplace.tobytes() == pure.tobytes()
+    assert flags == changes
+    assert any(changes) and not all(changes)
+
+
+def test_control_into_equals_control_bit_for_bit():
+    s = vtol_system()
+    acc = Accommodator(PimDesign(s, paper_reference_model(s), PAPER_E), ActivationConfig(test="immediate"), H)
+    st = acc.step(acc.initial_state(), 0.0, np.array([0.0, 0.55]), ISO2)
+    assert acc.active(st)
+    rng = np.random.default_rng(5)
+    out = np.empty(2)
+    for _ in range(200):
+        x = rng.standard_normal(4)
+        acc.control_into(st, x, out)
+        assert out.tobytes() == acc.control(st, x).tobytes()
+        K, G = acc.gains(st)  # eq. (26) with the gains in force
+        np.testing.assert_allclose(out, G @ PAPER_E - K @ x, rtol=1e-12, atol=1e-12)

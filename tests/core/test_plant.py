@@ -111,3 +111,34 @@ def test_noise_reproducible():
     np.testing.assert_array_equal(a, b)
     big = np.array([plant.draw_noise(r) for r in [plant.noise_rng()] for _ in range(4000)])
     assert abs(big.std() - 1e-3) < 5e-5
+
+
+def test_gamma_per_segment_equals_the_fault_profiles():
+    """The segment-cached gamma(t) is each fault's own profile, at and around every breakpoint,
+    in any order of calls (the cache is filled from whichever t comes first)."""
+    s = vtol_system()
+    faults = (ActuatorFault(1, 0.7, 2.0), ActuatorFault(0, 0.4, 1.0, ramp=2.0))
+    plant = DiscretePlant(PlantConfig(s, faults=faults, disturbance=paper_disturbance(onset=0.5)))
+    bps = [0.5, 1.0, 2.0, 3.0]
+    ts = [b + d for b in bps for d in (-1e-3, 0.0, 1e-3)] + [np.nextafter(b, -np.inf) for b in bps]
+    ts += list(np.linspace(-1.0, 5.0, 601))
+    rng = np.random.default_rng(2)
+    for t in rng.permutation(ts + ts):
+        want = np.zeros(2)
+        for f in faults:
+            want[f.actuator] = f.gamma(float(t))
+        assert plant.gamma(float(t)).tolist() == want.tolist()
+
+
+def test_output_into_equals_output():
+    s = vtol_system()
+    rng = np.random.default_rng(3)
+    for std in (0.0, 1e-2):
+        plant = DiscretePlant(PlantConfig(s, noise_std=std, seed=1))
+        gen = plant.noise_rng()
+        out = np.empty(4)
+        for _ in range(50):
+            x, v = rng.standard_normal(4), plant.draw_noise(gen)
+            plant.output_into(x, v, out)
+            assert out.tobytes() == plant.output(x, v).tobytes()
+            np.testing.assert_allclose(out, s.C @ x + v, rtol=0, atol=1e-15)

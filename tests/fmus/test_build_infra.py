@@ -269,6 +269,38 @@ def test_unexpected_exception_is_logged():
         b.do_step(0.0, 0.1)
     assert [(m.status, m.msg) for m in b.log_queue] == [
         (3, "b: do_step raised ZeroDivisionError: boom")]
+    # the wrapper's step calls the slave's own do_step: the same single message, outputs stale
+    b.log_queue.clear()
+    b._flags[0] = 0
+    with pytest.raises(ZeroDivisionError):
+        b._ftcfmu_step(0.0, 0.1)
+    assert [(m.status, m.msg) for m in b.log_queue] == [
+        (3, "b: do_step raised ZeroDivisionError: boom")]
+    assert b._flags[0] == FtcSlave.STALE_ALL
+
+
+def test_step_protocols_leave_the_stale_flag_as_the_wrapper_reads_it():
+    """pythonfmu's protocol (do_step, then get_real) sees every output stale after a step, so the
+    read refreshes; the wrapper's _ftcfmu_step refreshes at once (fresh) or, on a refused step,
+    leaves them stale."""
+    from ftcfmu.fmus.fmi_support import FtcSlave
+
+    class Counter(FtcSlave):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.refreshes = 0
+
+        def refresh_outputs(self):
+            self.refreshes += 1
+
+        def do_step(self, current_time, step_size):
+            return step_size > 0
+
+    c = Counter(instance_name="c")
+    c._flags[0] = 0
+    assert c.do_step(0.0, 0.1) and c._flags[0] == FtcSlave.STALE_ALL and c.refreshes == 0
+    assert c._ftcfmu_step(0.0, 0.1) and c._flags[0] == 0 and c.refreshes == 1
+    assert not c._ftcfmu_step(0.0, -0.1) and c._flags[0] == FtcSlave.STALE_ALL and c.refreshes == 1
 
 
 def test_is_stale_and_build_all(tmp_path):
