@@ -26,7 +26,10 @@ new floor.  ``--no-stock`` skips the stock builds.
 A second table times the same cycles on the slave's Python object itself
 (``set_real``, ``do_step``, ``get_real`` called directly, no FMI wrapper, no
 fmpy): the FMU's own code.  The difference between the two tables is what the
-wrapper and fmpy add.
+wrapper and fmpy add.  A third table times what ftcfmu's wrapper runs in Python
+per cycle: the inputs written into the slave's I/O buffer and one
+``_ftcfmu_step(t, h)``; the first table minus this one is fmpy's ctypes calls plus
+the wrapper's C (GIL, the call), printed for ``MinimalFtc``.
 
     python benchmarks/bench_fmus.py [--fmus DIR] [--repeat 3] [--cycles 3000] [--cpu] [--no-stock]
 
@@ -211,7 +214,7 @@ def time_phase(fmu, u: np.ndarray, k0: int, k1: int, repeat: int, cycles: int) -
     u = np.ascontiguousarray(u, dtype=float)
     for k in range(k0):  # reach the phase (untimed)
         fmu.cycle(u[k], k)
-    in_process = isinstance(fmu, InProcess)
+    in_process = isinstance(fmu, (InProcess, InProcessStep))
     if not fmu.can_state:
         state = None
     else:
@@ -254,6 +257,24 @@ class InProcess:
         self.s.get_real(self.out_vr)
 
 
+class InProcessStep:
+    """A slave driven as ftcfmu's wrapper drives it: inputs into its I/O buffer, one ``_ftcfmu_step``."""
+
+    def __init__(self, cls: type, name: str):
+        self.s = cls(instance_name=f"{name}_step")
+        self.s.setup_experiment(0.0, None, None)
+        self.s.enter_initialization_mode()
+        self.s.exit_initialization_mode()
+        vr = {v.name: r for r, v in self.s.vars.items()}
+        self.idx = np.array([self.s._buf_index[vr[n]] for n in INPUTS[name]])
+        self.buf, self.step = self.s._buf, self.s._ftcfmu_step
+        self.can_state = True
+
+    def cycle(self, row: np.ndarray, k: int) -> None:
+        self.buf[self.idx] = row  # what fmi2SetReal does in C
+        self.step(k * H, H)  # fmi2DoStep's one Python call; fmi2GetReal then reads the buffer in C
+
+
 def python_classes() -> dict[str, type]:
     from ftcfmu.fmus.ftcfmu_pim_controller import PimController
     from ftcfmu.fmus.ftcfmu_uio_bank import UioBank
@@ -262,6 +283,14 @@ def python_classes() -> dict[str, type]:
     ns: dict = {}
     exec(compile(MINIMAL, "minimal", "exec"), ns)
     return {"VtolPlant": VtolPlant, "UioBank": UioBank, "PimController": PimController, "Minimal": ns["Minimal"]}
+
+
+def ftc_classes() -> dict[str, type]:
+    """The FtcSlave classes (the three FMUs and MinimalFtc), for :class:`InProcessStep`."""
+    ns: dict = {}
+    exec(compile(MINIMAL_FTC, "minimal_ftc", "exec"), ns)
+    classes = {n: c for n, c in python_classes().items() if n != "Minimal"}
+    return {**classes, "MinimalFtc": ns["MinimalFtc"]}
 
 
 def main(argv=None) -> int:
@@ -291,6 +320,7 @@ def main(argv=None) -> int:
         print(f"us per setReal + doStep + getReal cycle (best of {args.repeat} x {args.cycles} cycles, "
               f"batched value references, {'CPU' if args.cpu else 'wall'} clock)")
         print(f"{'FMU':<22}" + "".join(f"{p[0]:>14}" for p in PHASES))
+        fmpy_cells = {}
         for label, name, path in rows:
             cells = []
             for phase, variant, k0, k1 in PHASES:
@@ -299,6 +329,7 @@ def main(argv=None) -> int:
                     cells.append(time_phase(fmu, inputs[variant][name], k0, k1, args.repeat, args.cycles))
                 finally:
                     fmu.close()
+            fmpy_cells[label] = cells
             print(f"{label:<22}" + "".join(f"{1e6 * c:>14.1f}" for c in cells), flush=True)
         print("(stock: pythonfmu's binary, 3 Python calls per cycle; the others: ftcfmu's wrapper, 1 call.\n"
               " Minimal: one 4x4 numpy step, 2 inputs, 10 outputs: the floor of each protocol)")
@@ -308,6 +339,16 @@ def main(argv=None) -> int:
             cells = [time_phase(InProcess(cls, name), inputs[variant][name], k0, k1, args.repeat, args.cycles)
                      for _, variant, k0, k1 in PHASES]
             print(f"{name:<22}" + "".join(f"{1e6 * c:>14.1f}" for c in cells), flush=True)
+        print("\nwhat ftcfmu's wrapper runs in Python per cycle (inputs into the I/O buffer, one _ftcfmu_step)")
+        print(f"{'FMU':<22}" + "".join(f"{p[0]:>14}" for p in PHASES))
+        step_cells = {}
+        for name, cls in ftc_classes().items():
+            step_cells[name] = [time_phase(InProcessStep(cls, name), inputs[variant][name], k0, k1, args.repeat,
+                                           args.cycles) for _, variant, k0, k1 in PHASES]
+            print(f"{name:<22}" + "".join(f"{1e6 * c:>14.1f}" for c in step_cells[name]), flush=True)
+        share = [1e6 * (a - b) for a, b in zip(fmpy_cells["MinimalFtc"], step_cells["MinimalFtc"])]
+        print("fmpy + wrapper per cycle (MinimalFtc: first table minus this one): "
+              + " / ".join(f"{c:.1f}" for c in share) + " us")
     if not args.no_stock:  # pythonfmu's stock binary can crash at interpreter exit (issue 16): skip it
         sys.stdout.flush()
         os._exit(0)
