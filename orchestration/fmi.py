@@ -12,6 +12,17 @@ struct carries the instance's own key as ``componentEnvironment``, which FMI 2.0
 back with every message: each message lands in its own instance's buffer whatever the
 instantiation order.
 
+Hot path.  The Real hot-path functions of :class:`Functions` are called with ctypes
+arguments converted once per run (:data:`HOT_ARGS`), through prototypes without
+``argtypes`` (no per-call conversion).  An FMU that runs Python in this interpreter (a
+pythonfmu FMU: ``resources/slavemodule.txt``) is called through a ``PYFUNCTYPE``
+prototype, which keeps the GIL: its wrapper takes the GIL at every call anyway, so
+releasing it first only costs a release and a re-acquire.  Any other FMU is called
+through a ``CFUNCTYPE`` prototype, which releases the GIL as fmpy does (a C FMU that
+blocks, or calls back into Python from another thread, never stalls or deadlocks the
+interpreter).  Every FMU is called from the master's thread.  A call hook sees the
+plain functions, with Python values (:data:`CallHook`).
+
 FMI 3.0.  :class:`Instance3` is the same interface over fmpy's
 :class:`~fmpy.fmi3.FMU3Slave` (every scalar type: Float32/64, Int8..UInt64, Boolean,
 String, Binary, Int64 enumerations); its Float64 hot-path functions take the FMI 2.0
@@ -42,7 +53,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 from fmpy.fmi3 import (FMU3Slave, fmi3Boolean, fmi3Float64, fmi3InstanceEnvironment,
                        fmi3IntermediateUpdateCallback, fmi3LogMessageCallback, fmi3ValueReference)
 
-__all__ = ["CALL_TYPE", "CALL_TYPE3", "C_TYPE", "C_TYPE3", "FMI3_NAME", "OBJECT_CALLS", "STATUS", "call_type",
+__all__ = ["CALL_TYPE", "CALL_TYPE3", "C_TYPE", "C_TYPE3", "FMI3_NAME", "HOT_ARGS", "OBJECT_CALLS", "STATUS", "call_type",
            "CallHook", "FmiCallError", "Functions", "Instance", "Instance3",
            "open_instance", "remove_unpacked", "unpack"]
 
@@ -137,15 +148,27 @@ class FmiCallError(Exception):
         self.instance, self.call, self.status = instance, call, status
 
 
+#: The ctypes type of each argument of the hot-path calls, in :class:`Functions`' argument
+#: lists (the caller converts once per run; ``t`` is one ``c_double`` whose value changes)
+HOT_ARGS = {"set_real": (ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
+                         ctypes.POINTER(ctypes.c_double)),
+            "get_real": (ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
+                         ctypes.POINTER(ctypes.c_double)),
+            "do_step": (ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)}
+
+
 @dataclass(frozen=True)
 class Functions:
     """The raw ctypes functions of the hot path, bound to one instance.
 
     Call as ``set_real(component, vr_array, n, double_ptr)``, ``do_step(component, t,
-    h, 1)``, ``get_real(component, vr_array, n, double_ptr)``; each returns the status
-    as an ``int``, to be passed to :meth:`Instance.check` when non-zero.  ``get`` and
-    ``set`` hold the same raw functions of every call type of :data:`CALL_TYPE`
-    (``get["Integer"]`` is ``fmi2GetInteger``, with a :data:`C_TYPE` array).
+    h, 1)``, ``get_real(component, vr_array, n, double_ptr)``, every argument a ctypes
+    object of the type :data:`HOT_ARGS` gives (``component`` as ``c_void_p``, ``n`` as
+    ``c_size_t``, ``t`` and ``h`` as ``c_double``, the flag as ``c_int``); each returns
+    the status as an ``int``, to be passed to :meth:`Instance.check` when non-zero.
+    ``get`` and ``set`` hold the plain raw functions (fmpy's, with ``argtypes``: Python
+    values) of every call type of :data:`CALL_TYPE` (``get["Integer"]`` is
+    ``fmi2GetInteger``, with a :data:`C_TYPE` array).
     """
 
     component: int
@@ -159,8 +182,38 @@ class Functions:
     version: int = 2
 
 
-#: ``hook(call_name, function) -> function`` wraps each hot-path function (e.g. timing).
+#: ``hook(call_name, function) -> function`` wraps each hot-path function (e.g. timing).  The
+#: function it is given takes Python values (``c`` an int, ``t`` a float, ...), as fmpy's do; a
+#: hook whose attribute ``ctypes_args`` is true passes its arguments through unchanged and is
+#: given the very functions the loop calls (with :data:`HOT_ARGS` objects), so that it times them.
 CallHook = Callable[[str, Callable[..., int]], Callable[..., int]]
+
+#: no ``argtypes``: the arguments are ctypes objects already; PYFUNCTYPE keeps the GIL
+_KEEP_GIL = ctypes.PYFUNCTYPE(ctypes.c_int)
+_RELEASE_GIL = ctypes.CFUNCTYPE(ctypes.c_int)
+
+
+def _prototype(fn: Callable[..., int], keep_gil: bool) -> Callable[..., int]:
+    """The C function behind fmpy's ``fn`` without argument conversion (module docstring: Hot path)."""
+    return (_KEEP_GIL if keep_gil else _RELEASE_GIL)(ctypes.cast(fn, ctypes.c_void_p).value)
+
+
+def _python_values(fn: Callable[..., int]) -> Callable[..., int]:
+    """``fn`` (Python values, as a hook sees them) called with the loop's ctypes arguments."""
+    simple = ctypes._SimpleCData  # c_void_p, c_size_t, c_double, c_int: their .value; arrays, pointers as they are
+
+    def call(*args):
+        return fn(*[a.value if isinstance(a, simple) else a for a in args])
+    return call
+
+
+def _hot(hook: CallHook | None, name: str, fast: Callable[..., int], plain: Callable[..., int]) -> Callable[..., int]:
+    """The hot-path function ``name``: ``fast`` (ctypes arguments), or the hooked one called the same way."""
+    if hook is None:
+        return fast
+    if getattr(hook, "ctypes_args", False):
+        return hook(name, fast)
+    return _python_values(hook(name, plain))
 
 
 def unpack(fmu: Path) -> Path:
@@ -189,6 +242,8 @@ class Instance:
         self.instantiated = False
         self.fatal = False  # returned fmi2Fatal: FMI 2.0 allows no further call, not even freeInstance
         self._key = next(_keys)
+        #: runs Python in this interpreter (pythonfmu's convention): called keeping the GIL
+        self.hosts_python = (Path(unzip_dir) / "resources" / "slavemodule.txt").is_file()
         try:
             self._slave = FMU2Slave(guid=guid, unzipDirectory=str(unzip_dir),
                                     modelIdentifier=model_identifier, instanceName=name)
@@ -276,14 +331,15 @@ class Instance:
         self.call("fmi2Reset", self._slave.reset)
 
     def functions(self, hook: CallHook | None = None) -> Functions:
-        """The hot-path functions, each passed through ``hook`` once if given."""
+        """The hot-path functions (module docstring: Hot path), each passed through ``hook`` if given."""
         f = self._slave._functions  # the only read of fmpy's private table
         names = ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep")
         typed = [f"fmi2{op}{ct}" for ct in ("Integer", "Boolean", "String") for op in ("Get", "Set")]
-        raw = {n: f[n] for n in names + tuple(typed)}
+        hot = [_hot(hook, n, _prototype(f[n], self.hosts_python), f[n]) for n in names]
+        raw = {n: f[n] for n in names + tuple(typed)}  # get["Real"], set["Real"]: the plain ones
         if hook is not None:
             raw = {n: hook(n, fn) for n, fn in raw.items()}
-        return Functions(self._slave.component, *(raw[n] for n in names),
+        return Functions(self._slave.component, *hot,
                          get={ct: raw[f"fmi2Get{ct}"] for ct in ("Real", "Integer", "Boolean", "String")},
                          set={ct: raw[f"fmi2Set{ct}"] for ct in ("Real", "Integer", "Boolean", "String")})
 
@@ -418,13 +474,13 @@ class Instance3(Instance):
             return step_f(c, t, h, no_set_prior, *out)
 
         names = ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep")
-        raw = [set_real, get_real, do_step]
+        # fmpy's functions with argtypes: they take the loop's ctypes objects or a hook's Python values
+        raw = [_hot(hook, n, fn, fn) for n, fn in zip(names, (set_real, get_real, do_step))]
         # the typed blocks' raw functions, FMI 3.0 argument lists (TypedIO passes nValues); an
         # Enumeration shares fmi3GetInt64/fmi3SetInt64 with the Int64s (a block of its own)
         tf = {n: f[n] for n in {f"fmi3{op}{FMI3_NAME.get(ct, ct)}" for ct in CALL_TYPE3.values()
                                 for op in ("Get", "Set")}}
         if hook is not None:
-            raw = [hook(n, fn) for n, fn in zip(names, raw)]
             tf = {n: hook(n, fn) for n, fn in tf.items()}
         get = {ct: tf[f"fmi3Get{FMI3_NAME.get(ct, ct)}"] for ct in CALL_TYPE3.values()}
         put = {ct: tf[f"fmi3Set{FMI3_NAME.get(ct, ct)}"] for ct in CALL_TYPE3.values()}

@@ -125,7 +125,13 @@ class RunStats:
 
 
 class CallTimer:
-    """Call hook summing the time spent inside the hot-path FMI calls (for benchmarks)."""
+    """Call hook summing the time spent inside the hot-path FMI calls (for benchmarks).
+
+    It passes the arguments through (``ctypes_args``), so it times the very calls of an
+    untimed run (:data:`~ftcfmu.orchestration.fmi.CallHook`).
+    """
+
+    ctypes_args = True
 
     def __init__(self) -> None:
         self.total = 0.0
@@ -280,7 +286,7 @@ class Master:
                 if stop[0]:
                     raise LoopStop(t0)
                 for p in plans:
-                    p.instance.check("fmi2GetReal", p.get_real(p.component, p.out_vr, p.n_out, p.out_ptr))
+                    p.instance.check("fmi2GetReal", p.get_real(*p.get_args))
                     if p.typed_get is not None:
                         p.typed_get()
                 for p in plans:

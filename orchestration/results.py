@@ -144,7 +144,13 @@ class Recorder:
         if self.text_entries and texts is None:
             raise ValueError("String, Binary, Int64 and UInt64 columns need the texts list")
         self.texts = texts
-        self.rows = 0  # rows recorded
+        self._taken = 0  # rows taken for good (a blocked recorder's pending ones are not yet)
+        self._pending = 0
+
+    @property
+    def rows(self) -> int:
+        """Rows recorded so far."""
+        return self._taken + self._pending
 
     def _row_texts(self) -> list[bytes]:
         texts = self.texts
@@ -152,7 +158,7 @@ class Recorder:
 
     def record(self, t: float, values: np.ndarray) -> None:
         """Take one row (the base class only counts it)."""
-        self.rows += 1
+        self._taken += 1
 
     def flush(self) -> None:
         """Make every row recorded so far durable (no-op in memory)."""
@@ -161,31 +167,82 @@ class Recorder:
         self.flush()
 
 
-class ArrayRecorder(Recorder):
+class _Blocked(Recorder):
+    """A recorder that takes its rows a block at a time.
+
+    Per row, :meth:`record` copies the whole value vector and ``t`` (one copy, no column
+    selection); every ``block`` rows, and at :meth:`flush`, the block's columns are
+    selected in one fancy index and handed to :meth:`_take` as ``(rows, texts)``: a
+    ``(m, 1 + len(names))`` float array (``time`` first) and the rows' object cells.
+    """
+
+    def __init__(self, names: Sequence[str], columns: np.ndarray, block: int, types: Sequence[str] | None = None,
+                 texts: list | None = None):
+        super().__init__(names, columns, types, texts)
+        self._block = max(int(block), 1)
+        self._times = np.zeros(self._block)
+        self._raw: np.ndarray | None = None  # (block, len(values)), allocated at the first row
+        self._pending_texts: list[list] = []
+
+    def record(self, t: float, values: np.ndarray) -> None:
+        i = self._pending
+        raw = self._raw
+        if raw is None:
+            raw = self._raw = np.zeros((self._block, len(values)))
+        raw[i] = values
+        self._times[i] = t
+        if self.text_entries:
+            self._pending_texts.append(self._row_texts())
+        self._pending = i + 1
+        if i + 1 == self._block:
+            self._drain()
+
+    def _drain(self) -> None:
+        """Hand the pending rows to :meth:`_take`."""
+        m = self._pending
+        if not m:
+            return
+        rows = np.empty((m, 1 + len(self.columns)))
+        rows[:, 0] = self._times[:m]
+        rows[:, 1:] = self._raw[:m, self.columns]
+        texts, self._pending_texts = self._pending_texts, []
+        self._pending = 0
+        self._taken += m
+        self._take(rows, texts)
+
+    def _take(self, rows: np.ndarray, texts: list[list]) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def flush(self) -> None:
+        self._drain()
+
+
+class ArrayRecorder(_Blocked):
     """Every row in memory, in one array allocated for ``capacity`` rows.
 
     String columns (if any) are kept as bytes per row and decoded by :meth:`result`.
     """
 
+    #: rows buffered before they are copied into the array (:class:`_Blocked`)
+    BLOCK = 128
+
     def __init__(self, names: Sequence[str], columns: np.ndarray, capacity: int,
                  types: Sequence[str] | None = None, texts: list | None = None):
-        super().__init__(names, columns, types, texts)
+        super().__init__(names, columns, self.BLOCK, types, texts)
         self._rows = np.zeros((capacity, 1 + len(self.names)))
         self._texts: list[list[bytes]] = []
 
-    def record(self, t: float, values: np.ndarray) -> None:
-        row = self._rows[self.rows]
-        row[0] = t
-        row[1:] = values[self.columns]
-        if self.text_entries:
-            self._texts.append(self._row_texts())
-        self.rows += 1
+    def _take(self, rows: np.ndarray, texts: list[list]) -> None:
+        a = self._taken - len(rows)
+        self._rows[a:self._taken] = rows
+        self._texts.extend(texts)
 
     def result(self) -> np.ndarray:
         """Structured array of the rows recorded so far (a copy if the run stopped early).
 
         Float64 fields, except an object field of ``str`` per String column, of ``bytes`` per
         Binary column, and int64/uint64 fields for Int64/UInt64 columns."""
+        self._drain()
         rows = self._rows if self.rows == len(self._rows) else self._rows[:self.rows].copy()
         if "Boolean" in self.types:  # 0/1 as in the CSV (an FMU may give any non-zero value for true)
             cols = [j + 1 for j, t in enumerate(self.types) if t == "Boolean"]
@@ -215,7 +272,7 @@ class ArrayRecorder(Recorder):
         return out
 
 
-class CsvRecorder(Recorder):
+class CsvRecorder(_Blocked):
     """Stream rows to a CSV file, ``block`` rows per write (each write flushed to the OS).
 
     Parameters
@@ -228,40 +285,23 @@ class CsvRecorder(Recorder):
 
     def __init__(self, path: str | Path, names: Sequence[str], columns: np.ndarray, block: int = 100,
                  types: Sequence[str] | None = None, texts: list | None = None):
-        super().__init__(names, columns, types, texts)
-        self._texts: list[list[bytes]] = []
+        super().__init__(names, columns, block, types, texts)
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._buf = np.zeros((max(int(block), 1), 1 + len(self.names)))
-        self._pending = 0
         self._f = open(self.path, "wb")
         header = io.StringIO()
         csv.writer(header, lineterminator="\n").writerow(["time", *self.names])
         self._f.write(header.getvalue().encode("utf-8"))
         self._f.flush()
 
-    def record(self, t: float, values: np.ndarray) -> None:
-        row = self._buf[self._pending]
-        row[0] = t
-        row[1:] = values[self.columns]
-        if self.text_entries:
-            self._texts.append(self._row_texts())
-        self._pending += 1
-        self.rows += 1
-        if self._pending == len(self._buf):
-            self.flush()
-
-    def flush(self) -> None:
-        if self._pending and not self._f.closed:
-            block = self._buf[:self._pending]
-            if self.typed:
-                texts = self._texts if self.text_entries else [()] * len(block)
-                self._f.write(format_rows(block, self.types, texts))
-                self._texts = []
-            else:
-                self._f.write(format_block(block))
-            self._f.flush()
-            self._pending = 0
+    def _take(self, rows: np.ndarray, texts: list[list]) -> None:
+        if self._f.closed:
+            return
+        if self.typed:
+            self._f.write(format_rows(rows, self.types, texts if self.text_entries else [()] * len(rows)))
+        else:
+            self._f.write(format_block(rows))
+        self._f.flush()
 
     def close(self) -> None:
         if not self._f.closed:
@@ -269,23 +309,22 @@ class CsvRecorder(Recorder):
             self._f.close()
 
 
-class Tee(Recorder):
-    """Hand each row to several recorders."""
+class Tee(_Blocked):
+    """Hand each row to several recorders (of the same columns): each block is selected once
+    and given to every one, in blocks of the smallest of theirs (a CSV's loses no more rows)."""
 
-    def __init__(self, *recorders: Recorder):
-        super().__init__(recorders[0].names, recorders[0].columns, recorders[0].types, recorders[0].texts)
+    def __init__(self, *recorders: _Blocked):
+        first = recorders[0]
+        super().__init__(first.names, first.columns, min(r._block for r in recorders), first.types, first.texts)
         self.recorders = recorders
 
-    def record(self, t: float, values: np.ndarray) -> None:
+    def _take(self, rows: np.ndarray, texts: list[list]) -> None:
         for r in self.recorders:
-            r.record(t, values)
-        self.rows += 1
-
-    def flush(self) -> None:
-        for r in self.recorders:
-            r.flush()
+            r._taken += len(rows)
+            r._take(rows, texts)
 
     def close(self) -> None:
+        self._drain()
         for r in self.recorders:
             r.close()
 

@@ -31,10 +31,11 @@ every component's steps (no short last step: a discrete controller designed for 
 would be wrong over it); the system check says which component does not fit.
 
 Hot path: per FMU and step one ``fmi2SetReal`` (if it has connected Real inputs), one
-``fmi2DoStep`` and one ``fmi2GetReal`` on the raw functions, with value-reference
-arrays built once; ``fmi2GetReal`` writes straight into one value vector
-``[outputs read | inputs set]``, and each input block is gathered from it with one
-fancy index.  A non-zero status goes to :meth:`~ftcfmu.orchestration.fmi.Instance.check`.
+``fmi2DoStep`` and one ``fmi2GetReal`` on the raw functions, with their argument lists
+built once as ctypes objects (:data:`~ftcfmu.orchestration.fmi.HOT_ARGS`: no conversion per
+call; the step's ``t`` is one ``c_double`` set once per macro step); ``fmi2GetReal`` writes
+straight into one value vector ``[outputs read | inputs set]``, and each input block is
+gathered from it with one fancy index.  A non-zero status goes to :meth:`~ftcfmu.orchestration.fmi.Instance.check`.
 Injected faults (:mod:`~ftcfmu.orchestration.faults`) change an input block right after
 it is gathered, before its ``fmi2SetReal``; a component no fault reaches keeps ``None``
 there (no call).  After each row the value vector is checked to be finite (one dot product with
@@ -64,7 +65,8 @@ import numpy as np
 
 from .checks import CheckedSystem
 from .faults import FaultInjector
-from .fmi import C_TYPE, C_TYPE3, FMI3_NAME, OBJECT_CALLS, CallHook, FmiCallError, Functions, Instance, Instance3, call_type
+from .fmi import (C_TYPE, C_TYPE3, FMI3_NAME, OBJECT_CALLS, CallHook, FmiCallError, Functions, Instance, Instance3,
+                  call_type)
 from .results import Recorder
 from .system import SystemFileError, SystemFileWarning, split_ref
 
@@ -141,22 +143,22 @@ def gauss_seidel_order(checked: CheckedSystem) -> tuple[int, ...]:
 class Plan:
     """Everything one FMU's hot-path calls need, computed once per run.
 
-    ``out_*`` describe the one ``fmi2GetReal`` (value references, count, pointer into
-    the value vector); ``in_*`` the one ``fmi2SetReal`` of its connected inputs (their
-    block ``in_view`` of the value vector is gathered from ``src_idx``).
+    ``get_args`` is the argument list of the one ``fmi2GetReal`` (component, value
+    references, count, pointer into the value vector, as ctypes objects), ``set_args``
+    the one ``fmi2SetReal`` of its ``n_in`` connected inputs (their block ``in_view`` of
+    the value vector is gathered from ``src_idx``); ``component`` is the instance as
+    those calls take it (a ``c_void_p``).
     """
 
     instance: Instance
-    component: int
+    component: ctypes.c_void_p
     set_real: Callable[..., int]
     get_real: Callable[..., int]
     do_step: Callable[..., int]
-    out_vr: ctypes.Array
+    get_args: tuple
     n_out: int
-    out_ptr: ctypes._Pointer
-    in_vr: ctypes.Array
+    set_args: tuple
     n_in: int
-    in_ptr: ctypes._Pointer
     in_view: np.ndarray
     src_idx: np.ndarray
     #: some output depends directly on an input (re-read after setting inputs)
@@ -383,13 +385,15 @@ def build_plans(layout: Layout, checked: CheckedSystem, instances: Sequence[Inst
         t_out = [(ct, vrs(nms), first) for ct, nms, first in outs if ct != "Real"]
         t_in = [(ct, vrs(nms), first, [src_of[nm] for nm in nms]) for ct, nms, first in inb if ct != "Real"]
         typed = TypedIO(inst, fns, t_out, t_in, values, texts) if t_out or t_in else None
+        handle = ctypes.c_void_p(fns.component)
         plans.append(Plan(
-            instance=inst, component=fns.component,
+            instance=inst, component=handle,
             set_real=fns.set_real, get_real=fns.get_real, do_step=fns.do_step,
-            out_vr=_vr_array(vrs(rd)), n_out=len(rd),
-            out_ptr=ctypes.cast(base + 8 * o0, dptr),
-            in_vr=_vr_array(vrs(nm for nm, _ in ins)), n_in=len(ins),
-            in_ptr=ctypes.cast(base + 8 * i0, dptr), in_view=values[i0:i0 + len(ins)],
+            get_args=(handle, _vr_array(vrs(rd)), ctypes.c_size_t(len(rd)), ctypes.cast(base + 8 * o0, dptr)),
+            n_out=len(rd),
+            set_args=(handle, _vr_array(vrs(nm for nm, _ in ins)), ctypes.c_size_t(len(ins)),
+                      ctypes.cast(base + 8 * i0, dptr)),
+            n_in=len(ins), in_view=values[i0:i0 + len(ins)],
             src_idx=np.array([src for _, src in ins], dtype=np.intp),
             feedthrough=ft is None or bool(ft),
             typed_set=typed.set if t_in else None, typed_get=typed.get if t_out else None,
@@ -504,26 +508,37 @@ class _Tick:
         self.first = self.every if progress is not None else n + 1
 
 
+def _step_args(p: Plan, t: ctypes.c_double, hc: float) -> tuple:
+    """``fmi2DoStep``'s argument list for plan ``p``: the shared ``t`` (set once per step), its step ``hc``."""
+    return p.component, t, ctypes.c_double(hc), _NO_SET_PRIOR
+
+
+#: ``noSetFMUStatePriorToCurrentPoint``: the master never rolls an FMU back
+_NO_SET_PRIOR = ctypes.c_int(1)
+
+
 def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of, ms, tick) -> None:
     record = recorder.record
-    isfinite, dot = math.isfinite, np.dot
+    isfinite = math.isfinite
     zeros = np.zeros_like(values)
+    finite_dot = values.dot  # values @ 0: 0.0 when every entry is finite, nan otherwise (never overflows)
     late_set = set(late)
+    t_arg = ctypes.c_double(t0)  # every doStep's communication point: one value set per macro step
 
     def build(r: int) -> tuple:
         """The call lists of a step k = r (mod period): who samples, who steps, whose outputs are read."""
         on = [r % ms[i] == 0 for i in range(len(plans))]
         ends = [(r + 1) % ms[i] == 0 for i in range(len(plans))]
         # bind the named fields to locals once (attribute look-ups cost more than the calls)
-        visit = [(p.component, p.set_real, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.n_in, p.in_vr, p.in_ptr,
-                  p.in_view, p.src_idx, p.feedthrough, p.instance, fault_of[i], p.typed_set, p.typed_get)
+        visit = [(p.set_real, p.get_real, p.get_args, p.n_in, p.set_args, p.in_view, p.src_idx, p.feedthrough,
+                  p.instance, fault_of[i], p.typed_set, p.typed_get)
                  for i, p in ((i, plans[i]) for i in order) if on[i]]
-        again = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance, fault_of[i],
-                  p.typed_set)
+        again = [(p.set_real, p.n_in, p.set_args, p.in_view, p.src_idx, p.instance, fault_of[i], p.typed_set)
                  for i, p in ((i, plans[i]) for i in order)
                  if on[i] and i in late_set and (p.n_in or p.typed_set is not None)]
-        step = [(p.component, p.do_step, ms[i] * h, p.instance) for i, p in ((i, plans[i]) for i in order) if on[i]]
-        read = [(p.component, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance, p.typed_get)
+        step = [(p.do_step, _step_args(p, t_arg, ms[i] * h), p.instance)
+                for i, p in ((i, plans[i]) for i in order) if on[i]]
+        read = [(p.get_real, p.get_args, p.instance, p.typed_get)
                 for i, p in ((i, plans[i]) for i in order) if ends[i]]
         return visit, again, step, read
 
@@ -534,36 +549,34 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
         for k in range(n + 1):
             t = t0 + k * h
             visit, again, step, read = phases[k % period]
-            for (c, set_real, get_real, out_vr, n_out, out_ptr, n_in, in_vr, in_ptr, in_view, src, ft, inst, fa,
-                 tset, tget) in visit:
+            for set_real, get_real, get_args, n_in, set_args, in_view, src, ft, inst, fa, tset, tget in visit:
                 if n_in:
                     in_view[:] = values[src]
                     if fa is not None:
                         fa(values, k)
-                    st = set_real(c, in_vr, n_in, in_ptr)
+                    st = set_real(*set_args)
                     if st:
                         inst.check(_call_name(inst, "Set", "Real"), st)
                 if tset is not None:
                     tset()
                 if ft:
-                    st = get_real(c, out_vr, n_out, out_ptr)
+                    st = get_real(*get_args)
                     if st:
                         inst.check(_call_name(inst, "Get", "Real"), st)
                     if tget is not None:
                         tget()
-            for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst, fa, tset in again:
+            for set_real, n_in, set_args, in_view, src, inst, fa, tset in again:
                 if n_in:
                     in_view[:] = values[src]
                     if fa is not None:  # the late set at the same k: recomputed from the new true value
                         fa(values, k)
-                    st = set_real(c, in_vr, n_in, in_ptr)
+                    st = set_real(*set_args)
                     if st:
                         inst.check(_call_name(inst, "Set", "Real"), st)
                 if tset is not None:
                     tset()
             record(t, values)
-            # values @ 0 is 0 when every entry is finite, nan otherwise (never overflows)
-            if not isfinite(dot(values, zeros)):
+            if not isfinite(finite_dot(zeros)):
                 raise LoopStop(t, bad_entry=first_non_finite(values))
             if stop[0]:
                 raise LoopStop(t)
@@ -572,13 +585,14 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
                 next_tick += every
             if k == n:
                 break
-            for c, do_step, hc, inst in step:
-                st = do_step(c, t, hc, 1)
+            t_arg.value = t
+            for do_step, step_args, inst in step:
+                st = do_step(*step_args)
                 if st:
                     inst.check(_call_name(inst, "DoStep"), st)
             # a slow component's outputs are read only when its step ends: no look-ahead
-            for c, get_real, out_vr, n_out, out_ptr, inst, tget in read:
-                st = get_real(c, out_vr, n_out, out_ptr)
+            for get_real, get_args, inst, tget in read:
+                st = get_real(*get_args)
                 if st:
                     inst.check(_call_name(inst, "Get", "Real"), st)
                 if tget is not None:
@@ -589,19 +603,19 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
 
 def _jacobi(plans, values, t0, h, n, recorder, stop, fault_of, ms, tick) -> None:
     record = recorder.record
-    isfinite, dot = math.isfinite, np.dot
+    isfinite = math.isfinite
     zeros = np.zeros_like(values)
+    finite_dot = values.dot  # values @ 0: 0.0 when every entry is finite, nan otherwise (never overflows)
+    t_arg = ctypes.c_double(t0)  # every doStep's communication point: one value set per macro step
 
     def build(r: int) -> tuple:
         """The call lists of a step k = r (mod period): who samples and steps, whose outputs are read."""
         on = [r % ms[i] == 0 for i in range(len(plans))]
         ends = [(r + 1) % ms[i] == 0 for i in range(len(plans))]
-        sets = [(p.component, p.set_real, p.in_vr, p.n_in, p.in_ptr, p.in_view, p.src_idx, p.instance, fa,
-                 p.typed_set)
+        sets = [(p.set_real, p.n_in, p.set_args, p.in_view, p.src_idx, p.instance, fa, p.typed_set)
                 for p, fa, o in zip(plans, fault_of, on) if o and (p.n_in or p.typed_set is not None)]
-        step = [(p.component, p.do_step, m * h, p.instance) for p, m, o in zip(plans, ms, on) if o]
-        read = [(p.component, p.get_real, p.out_vr, p.n_out, p.out_ptr, p.instance, p.typed_get)
-                for p, e in zip(plans, ends) if e]
+        step = [(p.do_step, _step_args(p, t_arg, m * h), p.instance) for p, m, o in zip(plans, ms, on) if o]
+        read = [(p.get_real, p.get_args, p.instance, p.typed_get) for p, e in zip(plans, ends) if e]
         return sets, step, read
 
     period, phases = _phases(ms, build)
@@ -611,30 +625,30 @@ def _jacobi(plans, values, t0, h, n, recorder, stop, fault_of, ms, tick) -> None
         for k in range(n):
             t = t0 + k * h
             sets, step, read = phases[k % period]
-            for c, set_real, in_vr, n_in, in_ptr, in_view, src, inst, fa, tset in sets:
+            for set_real, n_in, set_args, in_view, src, inst, fa, tset in sets:
                 if n_in:
                     in_view[:] = values[src]
                     if fa is not None:
                         fa(values, k)
-                    st = set_real(c, in_vr, n_in, in_ptr)
+                    st = set_real(*set_args)
                     if st:
                         inst.check(_call_name(inst, "Set", "Real"), st)
                 if tset is not None:
                     tset()
-            for c, do_step, hc, inst in step:
-                st = do_step(c, t, hc, 1)
+            t_arg.value = t
+            for do_step, step_args, inst in step:
+                st = do_step(*step_args)
                 if st:
                     inst.check(_call_name(inst, "DoStep"), st)
-            for c, get_real, out_vr, n_out, out_ptr, inst, tget in read:
-                st = get_real(c, out_vr, n_out, out_ptr)
+            for get_real, get_args, inst, tget in read:
+                st = get_real(*get_args)
                 if st:
                     inst.check(_call_name(inst, "Get", "Real"), st)
                 if tget is not None:
                     tget()
             t = t0 + (k + 1) * h
             record(t, values)
-            # values @ 0 is 0 when every entry is finite, nan otherwise (never overflows)
-            if not isfinite(dot(values, zeros)):
+            if not isfinite(finite_dot(zeros)):
                 raise LoopStop(t, bad_entry=first_non_finite(values))
             if stop[0]:
                 raise LoopStop(t)
