@@ -12,6 +12,11 @@ numbers are :mod:`~ftcfmu.orchestration.report`'s; the command line is
 Outputs of two runs never mix: every file this writes is removed from the
 output folder before the first FMU runs (:func:`clear_outputs`), so a run that
 fails leaves only its own partial CSVs.
+
+Speed: the variants share one :class:`~ftcfmu.orchestration.session.Session` (each FMU
+unpacked and instantiated once, ``fmi2Reset`` between the runs: the rows of a fresh
+instance, bit for bit), and the figures are drawn by a
+:class:`~ftcfmu.orchestration.figures.FigureProcess` while the runs go on.
 """
 from __future__ import annotations
 
@@ -32,6 +37,7 @@ from .scenario import CALIBRATION_SEED_OFFSET, N_U, VARIANTS, Scenario, Scenario
 
 if TYPE_CHECKING:
     from .progress import RunProgress
+    from .session import Session
 
 __all__ = ["OUTPUTS", "calibrate_threshold", "design_threshold", "clear_outputs", "ensure_fmus", "run_case_study"]
 
@@ -56,11 +62,12 @@ def ensure_fmus(fmu_dir: Path, fmi_version: str = "2") -> None:
         build_all(fmu_dir, fmi_version=fmi_version)
 
 
-def calibrate_threshold(sc: Scenario, fmu_dir: Path, out: Path, progress: "RunProgress | None" = None) -> float:
+def calibrate_threshold(sc: Scenario, fmu_dir: Path, out: Path, progress: "RunProgress | None" = None,
+                        session: "Session | None" = None) -> float:
     """Residual threshold from a fault-free, disturbed run with noise (another seed).
 
     ``calibration_factor`` times the largest residual norm of any bank
-    observer after the first 0.1 s (observer start-up).
+    observer after the first 0.1 s (observer start-up).  ``session``: the FMU instances to use.
     """
     from .master import run
 
@@ -68,7 +75,7 @@ def calibrate_threshold(sc: Scenario, fmu_dir: Path, out: Path, progress: "RunPr
     system = scenario_system(cal, "disturbed", fmu_dir, threshold=1e9)
     if progress is not None:
         progress.set_label("calibration")
-    res = run(system, out_dir=out, csv_name="calibration.csv", progress=progress)
+    res = run(system, out_dir=out, csv_name="calibration.csv", progress=progress, session=session)
     norms = np.column_stack([res[f"uio.r_norm[{j + 1}]"] for j in range(N_U)])
     try:  # the core owns the calibration rule (factor x largest norm after the start-up skip)
         return threshold_from_run(res["time"], norms, factor=sc.calibration_factor)
@@ -101,29 +108,37 @@ def run_case_study(sc: Scenario, out: Path, fmu_dir: Path = Path("fmus"), fmi_ve
     ``progress`` (:class:`~ftcfmu.orchestration.progress.RunProgress`) shows each run, labelled
     with its variant.
     """
-    from .figures import make_figures
+    from .figures import FigureProcess
     from .master import run
+    from .session import Session
 
     sc.validate()
     out.mkdir(parents=True, exist_ok=True)
     clear_outputs(out)
     ensure_fmus(fmu_dir, fmi_version)
-    mode = sc.thresholds_by
-    if mode == "designed":
-        thr = design_threshold(sc)
-    elif mode == "calibrated":
-        thr = calibrate_threshold(sc, fmu_dir, out, progress)
-    else:
-        thr = float(DiagnoserConfig.threshold) if sc.threshold is None else sc.threshold
-    results = {}
-    for v in VARIANTS:
-        system = scenario_system(sc, v, fmu_dir, threshold=thr)
-        if v == "accommodated":
-            system.write_toml(out / "system.toml")
-        if progress is not None:
-            progress.set_label(v)
-        results[v] = run(system, out_dir=out, csv_name=f"{v}.csv", progress=progress)
-    summary = summarize(results, sc, thr)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    make_figures(results, sc, thr, out)
+    figures = FigureProcess()  # the child imports matplotlib while the threshold is designed
+    try:
+        with Session() as session:
+            mode = sc.thresholds_by
+            if mode == "designed":
+                thr = design_threshold(sc)
+            elif mode == "calibrated":
+                thr = calibrate_threshold(sc, fmu_dir, out, progress, session)
+            else:
+                thr = float(DiagnoserConfig.threshold) if sc.threshold is None else sc.threshold
+            figures.start(sc, thr, out)
+            results = {}
+            for v in VARIANTS:
+                system = scenario_system(sc, v, fmu_dir, threshold=thr)
+                if v == "accommodated":
+                    system.write_toml(out / "system.toml")
+                if progress is not None:
+                    progress.set_label(v)
+                results[v] = run(system, out_dir=out, csv_name=f"{v}.csv", progress=progress, session=session)
+                figures.add(v, results[v])  # drawn meanwhile, once every variant of a figure has run
+        summary = summarize(results, sc, thr)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        figures.finish()
+    finally:
+        figures.close()
     return summary

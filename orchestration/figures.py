@@ -1,16 +1,58 @@
-"""The paper's figures 3-8 from the case-study results (matplotlib's Agg canvas, imported lazily)."""
+"""The paper's figures 3-8 from the case-study results (matplotlib's Agg canvas, imported lazily).
+
+:func:`make_figures` draws them in this process; :class:`FigureProcess` draws them in a
+child process (``python -m ftcfmu.orchestration.figures``) while the runs go on, each
+figure as soon as the variants it shows (:data:`NEEDS`) have run: the case study's runs
+and its figures then share the machine's cores.  The child gets each result as an
+``.npy`` file in a temporary folder (a pipe message names it), so a run never waits for
+the drawing; it imports only numpy and matplotlib, never loads an FMU, and leaves
+SIGINT to its parent (a session of its own), which stops it.
+"""
 from __future__ import annotations
 
+import os
+import pickle
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, BinaryIO, Sequence
 
 import numpy as np
 
 #: The files :func:`make_figures` writes.
 FIGURES = ("fig3_nominal.png", "fig4_faulty.png", "fig5_residuals.png", "fig6_gamma.png",
            "fig7_estimation_error.png", "fig8_accommodation.png")
+#: the variants each figure shows (it can be drawn once they have run)
+NEEDS = {"fig3_nominal.png": ("nominal",), "fig4_faulty.png": ("disturbed", "faulty"),
+         "fig5_residuals.png": ("faulty",), "fig6_gamma.png": ("accommodated",),
+         "fig7_estimation_error.png": ("accommodated",),
+         "fig8_accommodation.png": ("nominal", "disturbed", "faulty", "accommodated")}
+#: PNG resolution; zlib level 1: the default 6 costs 0.09 s more CPU for the six figures (of 0.7 s
+#: in savefig) for files 12 % smaller (measured: 408 kB against 462 kB)
+DPI = 110
+PNG_OPTIONS = {"compress_level": 1}
 
 Y_LABELS = ("y1 = horizontal velocity (m/s)", "y2 = vertical velocity (m/s)", "y3 = pitch rate (rad/s)",
             "y4 = x2 + x3 + x4")
+
+
+@dataclass(frozen=True)
+class FigureSettings:
+    """What the figures show of a scenario (the faults' actuators and onsets, the disturbance onset,
+    the oracle threshold): a scenario's attributes of the same names, picklable without it."""
+
+    actuators: tuple[int, ...]
+    onsets: tuple[float, ...]
+    disturbance_onset: float
+    delta_th: float
+
+    @classmethod
+    def of(cls, sc: Any) -> "FigureSettings":
+        return cls(tuple(sc.actuators), tuple(sc.onsets), float(sc.disturbance_onset), float(sc.delta_th))
 
 
 class _Figures:
@@ -41,19 +83,15 @@ def _outputs(ax_rows, runs, labels, styles):
     ax_rows[0].legend(fontsize=8, loc="upper right")  # a fixed place: "best" searches every line
 
 
-def make_figures(results: dict, sc, threshold: float, out: Path) -> list[Path]:
-    """Write ``fig3_nominal.png`` ... ``fig8_accommodation.png`` into ``out``."""
-    plt = _Figures()
-    nom, dis, fau, acc = (results[k] for k in ("nominal", "disturbed", "faulty", "accommodated"))
-    t = acc["time"]
-    paths = []
+def _save(fig, out: Path, name: str) -> Path:
+    p = out / name
+    fig.savefig(p, dpi=DPI, pil_kwargs=PNG_OPTIONS)
+    return p
 
-    def save(fig, name):
-        p = out / name
-        fig.savefig(p, dpi=110)
-        paths.append(p)
 
-    # fig 3: nominal outputs and inputs
+def _fig3(plt, r: dict, sc, threshold) -> Any:
+    """Fig. 3: nominal outputs and inputs."""
+    nom = r["nominal"]
     fig, axs = plt.subplots(3, 2, figsize=(10, 7), sharex=True)
     _outputs(axs.ravel()[:4], [nom], ["nominal"], ["b-"])
     for j in range(2):
@@ -61,9 +99,12 @@ def make_figures(results: dict, sc, threshold: float, out: Path) -> list[Path]:
         axs.ravel()[4 + j].set_ylabel(f"u{j + 1}")
         axs.ravel()[4 + j].set_xlabel("t (s)")
     fig.suptitle("Fig. 3 - nominal mode (no fault, no disturbance)")
-    save(fig, "fig3_nominal.png")
+    return fig
 
-    # fig 4: faulty, unaccommodated
+
+def _fig4(plt, r: dict, sc, threshold) -> Any:
+    """Fig. 4: faulty, unaccommodated."""
+    dis, fau = r["disturbed"], r["faulty"]
     fig, axs = plt.subplots(3, 2, figsize=(10, 7), sharex=True)
     _outputs(axs.ravel()[:4], [dis, fau], ["disturbed, fault-free", "disturbed + fault"], ["b--", "r-"])
     for j in range(2):
@@ -74,13 +115,16 @@ def make_figures(results: dict, sc, threshold: float, out: Path) -> list[Path]:
         ax.set_xlabel("t (s)")
     faults = ", ".join(f"actuator {a} from {t0:g} s" for a, t0 in zip(sc.actuators, sc.onsets))
     fig.suptitle(f"Fig. 4 - disturbance from {sc.disturbance_onset} s, fault on {faults}, no accommodation")
-    save(fig, "fig4_faulty.png")
+    return fig
 
-    # fig 5: residuals of UIO1 and UIO2 (faulty run)
+
+def _fig5(plt, r: dict, sc, threshold) -> Any:
+    """Fig. 5: residuals of UIO1 and UIO2 (faulty run)."""
+    fau = r["faulty"]
     fig, axs = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for j, ax in enumerate(axs):
-        r = np.abs(fau[f"uio.r_norm[{j + 1}]"])
-        ax.semilogy(fau["time"], np.maximum(r, 1e-18), "k-", lw=1, label=f"||r{j + 1}||")
+        res = np.abs(fau[f"uio.r_norm[{j + 1}]"])
+        ax.semilogy(fau["time"], np.maximum(res, 1e-18), "k-", lw=1, label=f"||r{j + 1}||")
         thr = float(np.broadcast_to(np.asarray(threshold, float), (len(axs),))[j])  # one, or one per observer
         ax.axhline(thr, color="r", ls="--", label=f"threshold {thr:.3g}")
         for a, t0 in zip(sc.actuators, sc.onsets):
@@ -90,31 +134,43 @@ def make_figures(results: dict, sc, threshold: float, out: Path) -> list[Path]:
         ax.grid(alpha=0.3)
     axs[-1].set_xlabel("t (s)")
     fig.suptitle("Fig. 5 - residuals of the dedicated observers")
-    save(fig, "fig5_residuals.png")
+    return fig
 
-    # fig 6 and 7: gamma estimate and its error (accommodated run)
+
+def _fig6(plt, r: dict, sc, threshold) -> Any:
+    """Fig. 6: the gamma estimate (accommodated run)."""
+    acc = r["accommodated"]
     fig, ax = plt.subplots(figsize=(9, 4))
-    fig7, ax7 = plt.subplots(figsize=(9, 4))
     for a in sc.actuators:
-        g, gh = acc[f"plant.gamma[{a}]"], acc[f"uio.gamma_hat[{a}]"]
-        ax.plot(t, g, "b-", label=f"true gamma{a}")
-        ax.plot(t, gh, "r--", label=f"estimated gamma{a}")
-        ax7.plot(t, g - gh, "k-", label=f"gamma{a} - gamma_hat{a}")
+        ax.plot(acc["time"], acc[f"plant.gamma[{a}]"], "b-", label=f"true gamma{a}")
+        ax.plot(acc["time"], acc[f"uio.gamma_hat[{a}]"], "r--", label=f"estimated gamma{a}")
     ax.set_xlabel("t (s)")
     ax.legend(loc="upper right")
     ax.grid(alpha=0.3)
     fig.suptitle("Fig. 6 - true and estimated loss of effectiveness")
-    save(fig, "fig6_gamma.png")
-    ax7.axhline(sc.delta_th, color="r", ls=":", label=f"delta_th = {sc.delta_th:g}")
-    ax7.axhline(-sc.delta_th, color="r", ls=":")
-    ax7.set_xlabel("t (s)")
-    ax7.set_yscale("symlog", linthresh=1e-4)
-    ax7.legend(loc="upper right")
-    ax7.grid(alpha=0.3)
-    fig7.suptitle("Fig. 7 - estimation error")
-    save(fig7, "fig7_estimation_error.png")
+    return fig
 
-    # fig 8: accommodated outputs against nominal and disturbed fault-free
+
+def _fig7(plt, r: dict, sc, threshold) -> Any:
+    """Fig. 7: the gamma estimation error (accommodated run)."""
+    acc = r["accommodated"]
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for a in sc.actuators:
+        ax.plot(acc["time"], acc[f"plant.gamma[{a}]"] - acc[f"uio.gamma_hat[{a}]"], "k-",
+                label=f"gamma{a} - gamma_hat{a}")
+    ax.axhline(sc.delta_th, color="r", ls=":", label=f"delta_th = {sc.delta_th:g}")
+    ax.axhline(-sc.delta_th, color="r", ls=":")
+    ax.set_xlabel("t (s)")
+    ax.set_yscale("symlog", linthresh=1e-4)
+    ax.legend(loc="upper right")
+    ax.grid(alpha=0.3)
+    fig.suptitle("Fig. 7 - estimation error")
+    return fig
+
+
+def _fig8(plt, r: dict, sc, threshold) -> Any:
+    """Fig. 8: accommodated outputs against nominal and disturbed fault-free."""
+    nom, dis, fau, acc = (r[k] for k in ("nominal", "disturbed", "faulty", "accommodated"))
     fig, axs = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
     _outputs(axs.ravel(), [nom, dis, fau, acc], ["nominal", "disturbed, fault-free", "faulty, no FTC", "accommodated"],
              ["g:", "b--", "r-", "k-"])
@@ -125,5 +181,126 @@ def make_figures(results: dict, sc, threshold: float, out: Path) -> list[Path]:
             if ta >= 0:
                 ax.axvline(ta, color="m", ls=":", lw=1)
     fig.suptitle(f"Fig. 8 - accommodation (activation at {act:.3f} s)" if act >= 0 else "Fig. 8 - no activation")
-    save(fig, "fig8_accommodation.png")
-    return paths
+    return fig
+
+
+_DRAW = dict(zip(FIGURES, (_fig3, _fig4, _fig5, _fig6, _fig7, _fig8)))
+
+
+def make_figures(results: dict, sc, threshold: float, out: Path, names: Sequence[str] = FIGURES) -> list[Path]:
+    """Write ``fig3_nominal.png`` ... ``fig8_accommodation.png`` (or only ``names``) into ``out``.
+
+    ``sc`` is a :class:`~ftcfmu.orchestration.scenario.Scenario` or its :class:`FigureSettings`;
+    ``results`` needs the variants of :data:`NEEDS` of each figure drawn.
+    """
+    plt = _Figures()
+    return [_save(_DRAW[name](plt, results, sc, threshold), Path(out), name) for name in names]
+
+
+class FigureProcess:
+    """:func:`make_figures` in a child process, each figure drawn once its variants have run.
+
+    Start it early (the child imports matplotlib meanwhile), :meth:`start` it with the
+    settings, :meth:`add` each result as its run ends, then :meth:`finish` (waits, returns the
+    paths, raises the child's error); :meth:`close` (always, e.g. in ``finally``) stops a child
+    still running and removes the temporary folder.
+    """
+
+    def __init__(self) -> None:
+        self._dir = Path(tempfile.mkdtemp(prefix="ftcfmu-figures-"))
+        # a session of its own: Ctrl-C reaches the parent only, which stops the child (close)
+        self._proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE, start_new_session=True)
+        self._gone = False  # the child ended early: finish() says why
+
+    def _send(self, msg: Any) -> None:
+        if self._gone:
+            return
+        try:
+            pickle.dump(msg, self._proc.stdin)
+            self._proc.stdin.flush()
+        except (BrokenPipeError, OSError):
+            self._gone = True
+
+    def start(self, sc: Any, threshold: Any, out: Path) -> None:
+        """The figures' settings (:class:`FigureSettings` of ``sc``), threshold(s) and folder."""
+        self._send((FigureSettings.of(sc), threshold, str(out)))
+
+    def add(self, variant: str, result: np.ndarray) -> None:
+        """One variant's rows (only the variants some figure shows are sent)."""
+        if any(variant in v for v in NEEDS.values()):
+            path = self._dir / f"{variant}.npy"
+            np.save(path, result)
+            self._send((variant, str(path)))
+
+    def finish(self) -> list[Path]:
+        """Wait for the figures; raise the child's error (or :class:`ChildProcessError` if it died)."""
+        self._send(None)
+        try:
+            self._proc.stdin.close()
+        except OSError:
+            pass
+        try:
+            status, got = pickle.load(self._proc.stdout)
+        except (EOFError, pickle.UnpicklingError):
+            status, got = "died", None
+        code = self._proc.wait()
+        self.close()
+        if status == "ok":
+            return [Path(p) for p in got]
+        if status == "error":
+            raise got
+        raise ChildProcessError(f"figures: the drawing process ended with status {code} before the figures")
+
+    def close(self) -> None:
+        """Stop the child if it still runs; remove the temporary folder (idempotent)."""
+        if self._proc.poll() is None:
+            self._proc.kill()
+            self._proc.wait()
+        for f in (self._proc.stdin, self._proc.stdout):
+            try:
+                f.close()
+            except OSError:
+                pass
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+
+def _serve(inp: BinaryIO, out: BinaryIO) -> None:
+    """The child's side of :class:`FigureProcess`: draw each figure once its variants arrived."""
+    try:
+        settings, threshold, folder = pickle.load(inp)
+    except EOFError:
+        return  # the parent ended before the threshold was known
+    results: dict[str, np.ndarray] = {}
+    todo, paths, error = list(FIGURES), [], None
+    while True:
+        try:
+            msg = pickle.load(inp)
+        except EOFError:
+            return  # the parent stopped (error, interrupt): nothing to report
+        if msg is None:
+            break
+        variant, path = msg
+        results[variant] = np.load(path)
+        ready = [n for n in todo if all(v in results for v in NEEDS[n])]
+        todo = [n for n in todo if n not in ready]
+        if error is None and ready:
+            try:
+                paths += make_figures(results, settings, threshold, Path(folder), ready)
+            except Exception as e:  # reported at finish(), as an in-process failure would be
+                error = e
+    reply = ("error", error) if error is not None else ("ok", [str(p) for p in paths])
+    try:
+        pickle.dumps(reply)
+    except Exception:
+        reply = ("error", ChildProcessError(f"figures: {type(error).__name__}: {error}"))
+    pickle.dump(reply, out)
+    out.flush()
+
+
+if __name__ == "__main__":  # the child of FigureProcess
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # the replies travel on the original stdout; anything printed goes to stderr
+    _reply = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)
+    _serve(sys.stdin.buffer, _reply)

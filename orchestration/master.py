@@ -369,7 +369,8 @@ class Master:
 
 def run(system: System, algorithm: str | None = None, out_dir: str | Path | None = None,
         *, csv_name: str = "results.csv", keep_rows: bool = True, flush_every: int = 100,
-        fmu_logging: bool = True, progress: "RunProgress | None" = None) -> np.ndarray:
+        fmu_logging: bool = True, progress: "RunProgress | None" = None,
+        session: Session | None = None) -> np.ndarray:
     """Check and simulate a system.
 
     Parameters
@@ -387,6 +388,9 @@ def run(system: System, algorithm: str | None = None, out_dir: str | Path | None
         array with the same fields is returned.
     progress : RunProgress, optional
         A progress display (:mod:`~ftcfmu.orchestration.progress`; the CLI's bar).
+    session : Session, optional
+        FMU instances kept across runs (:mod:`~ftcfmu.orchestration.session`); default: a
+        private one, closed at the end.
 
     Returns
     -------
@@ -405,4 +409,5 @@ def run(system: System, algorithm: str | None = None, out_dir: str | Path | None
     """
     master = Master(system, algorithm=algorithm, fmu_logging=fmu_logging)
     out_csv = Path(out_dir) / csv_name if out_dir is not None else None
-    return master.run(out_csv=out_csv, keep_rows=keep_rows, flush_every=flush_every, progress=progress)
+    return master.run(out_csv=out_csv, keep_rows=keep_rows, flush_every=flush_every, progress=progress,
+                      session=session)

@@ -101,6 +101,36 @@ def test_files_written(case):
     assert "detection_time_s" in stdout and "tracking_error_final" in stdout
 
 
+def test_figures_are_make_figures_of_the_csvs(case, tmp_path):
+    """The CLI draws its figures in a child process from the rows in memory: the same PNG bytes as
+    ``make_figures`` in this process from the CSVs (which hold those rows exactly)."""
+    from ftcfmu.orchestration.figures import FIGURES, make_figures
+    from ftcfmu.orchestration.results import read_csv
+    from ftcfmu.orchestration.scenario import VARIANTS, Scenario
+
+    out = case[0]
+    threshold = json.loads((out / "summary.json").read_text())["threshold"]
+    make_figures({v: read_csv(out / f"{v}.csv") for v in VARIANTS}, Scenario(), threshold, tmp_path)
+    for name in FIGURES:
+        assert (out / name).read_bytes() == (tmp_path / name).read_bytes(), name
+
+
+def test_figure_failure_is_one_line_and_keeps_the_results(tmp_path, built_fmus):
+    """A figure that cannot be written (a folder of its name) fails the run with one line, exit 2,
+    after every CSV and summary.json are written, and the figures before it drawn."""
+    out = tmp_path / "out"
+    (out / "fig6_gamma.png").mkdir(parents=True)
+    p = _cli("run", "--quiet", "--stop", "0.5", "--out", str(out),
+             "--fmu-dir", str(next(iter(built_fmus.values())).parent), cwd=tmp_path)
+    lines = [ln for ln in p.stderr.strip().splitlines() if ln]
+    assert p.returncode == 2 and len(lines) == 1 and "fig6_gamma.png" in lines[0], p.stderr
+    for v in ("nominal", "disturbed", "faulty", "accommodated", "accommodated_oracle"):
+        assert len(_read(out / f"{v}.csv")["time"]) == 501
+    assert json.loads((out / "summary.json").read_text())["settings"]
+    for name in ("fig3_nominal.png", "fig4_faulty.png", "fig5_residuals.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_summary_meets_targets(case):
     s = json.loads((case[0] / "summary.json").read_text())
     assert 0 <= s["detection_delay_s"] <= 0.020
