@@ -13,9 +13,13 @@ shown from the first update: delay 0) as the thread CPU time per step of a run w
 and with the 10 % lines against none, rotated order, best of ``--repeat`` (target < 2 %).
 ``--cpu`` adds the loop's time per step on this thread's CPU clock (steadier on a
 shared, loaded machine: the difference between the run and a 10-step run).
+``--calls`` prints the cost of one ``fmi2GetReal`` of each FMU as the loop calls it (pre-converted
+ctypes arguments, :mod:`ftcfmu.orchestration.fmi`'s prototypes) against fmpy's function with its
+``argtypes`` and Python values.  ``--run`` times ``ftcfmu run --quiet`` (the five variants and the
+six figures, FMUs of ``fmus/`` already built), best of ``--repeat`` (target < 4 s).
 
     python benchmarks/bench_master.py --system SYSTEM.toml [--algorithm jacobi] [--repeat 5] [--cli] [--memory]
-                                      [--progress] [--cpu]
+                                      [--progress] [--cpu] [--calls] [--run]
 """
 from __future__ import annotations
 
@@ -51,6 +55,8 @@ def main(argv=None) -> int:
     ap.add_argument("--progress", action="store_true",
                     help="also the cost of the progress display (tqdm bar, 10 %% lines) per step")
     ap.add_argument("--cpu", action="store_true", help="also the loop per step on the thread CPU clock")
+    ap.add_argument("--calls", action="store_true", help="also one fmi2GetReal: the loop's call against fmpy's")
+    ap.add_argument("--run", action="store_true", help="also the wall time of `ftcfmu run --quiet` (case study)")
     ap.add_argument("--core", action="store_true",
                     help="also time the paper scenario in-process on the core library (no FMI)")
     args = ap.parse_args(argv)
@@ -73,6 +79,8 @@ def main(argv=None) -> int:
     print(f"master overhead / step  : {over * 1e6:9.2f} us  ({100 * over / fmu:.1f} % of FMU time, target < 25 %)")
     if args.cpu:
         _cpu_split(m, args.repeat)
+    if args.calls:
+        _call_cost(m)
     if not args.no_libcosim:
         with tempfile.TemporaryDirectory() as d:
             ssp = export_ssp(m.system, Path(d) / "bench.ssp")
@@ -106,7 +114,47 @@ def main(argv=None) -> int:
         core = best / 7000
         print(f"core loop, no FMI / step: {core * 1e6:9.2f} us  (paper scenario; our master is "
               f"{wall / core:.2f} x that)")
+    if args.run:
+        _case_study_run(args.repeat)
     return 0
+
+
+def _call_cost(m: Master, calls: int = 20000) -> None:
+    """One fmi2GetReal of each FMU's outputs: the loop's call (ctypes arguments converted once, no
+    ``argtypes``; the GIL kept for an FMU that runs Python here) against fmpy's function (its
+    ``argtypes`` convert Python values, the GIL is released and taken back), best of 5 x ``calls``."""
+    from ftcfmu.orchestration.schedule import build_layout, build_plans
+    from ftcfmu.orchestration.session import Session
+
+    chk = m.checked
+    with Session() as session:
+        insts = [session.acquire(c.name, c.fmu, c.md) for c in chk.components]
+        m._initialize(insts, m.system.experiment.start, m.system.experiment.stop)
+        layout = build_layout(chk, m.order)
+        values = np.zeros(max(len(layout.names), 1))
+        for p in build_plans(layout, chk, insts, values):
+            c, vr, n, ptr = p.get_args
+            plain = p.instance._slave._functions["fmi2GetReal"]
+            ours = min(_timed(lambda _: [p.get_real(*p.get_args) for _ in range(calls)], None) for _ in range(5))
+            fmpy = min(_timed(lambda _: [plain(c.value, vr, n.value, ptr) for _ in range(calls)], None)
+                       for _ in range(5))
+            gil = "GIL kept" if getattr(p.instance, "hosts_python", False) else "GIL released"
+            print(f"fmi2GetReal {p.instance.name:<8} ({p.n_out:2d} outputs): loop {ours / calls * 1e6:6.3f} us, "
+                  f"fmpy's {fmpy / calls * 1e6:6.3f} us  ({gil})")
+
+
+def _case_study_run(repeat: int) -> None:
+    """Wall time of ``ftcfmu run --quiet`` (five variants, six figures; the FMUs of fmus/ built)."""
+    root = Path(__file__).resolve().parents[1]
+    best = float("inf")
+    with tempfile.TemporaryDirectory() as d:
+        for _ in range(max(1, repeat)):
+            t = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "ftcfmu.orchestration.cli", "run", "--quiet", "--out", d,
+                            "--fmu-dir", str(root / "fmus")], check=True, stdout=subprocess.DEVNULL)
+            best = min(best, time.perf_counter() - t)
+    print(f"ftcfmu run --quiet      : {best:9.2f} s  (five variants, six figures, best of {max(1, repeat)}; "
+          "target < 4 s)")
 
 
 def _cpu_split(m: Master, repeat: int) -> None:

@@ -8,8 +8,10 @@ counter):
 if it has feedthrough outputs, reads them again, so that an observer output
 ``xhat(w_k, y_k)`` and a controller output ``u_k = G e - K xhat_k`` belong to the same
 instant.  Inputs whose source comes later in the order (the loop-breaking ones, e.g.
-the plant's ``u``) are set once more; then row ``k`` is recorded and every FMU steps
-from ``t_k`` with inputs that all belong to ``t_k``; then all outputs are read.
+the plant's ``u``) are set once more (only then, for an FMU without feedthrough whose
+inputs all come later: nothing could read the first values); then row ``k`` is
+recorded and every FMU steps from ``t_k`` with inputs that all belong to ``t_k``; then
+all outputs are read.
 
 *Jacobi* (libcosim's fixed-step algorithm): at step ``k`` every FMU sets its inputs
 from the outputs read after the previous step, then every FMU steps, then all outputs
@@ -185,6 +187,8 @@ class Layout:
     late: tuple[int, ...]
     #: FMI type of each entry (an input's own type, whatever its source's)
     types: tuple[str, ...] = ()
+    #: those of ``late`` whose every input comes from themselves or a later one
+    only_late: tuple[int, ...] = ()
 
     def index(self, component: str, variable: str) -> int:
         return self.names.index((component, variable))
@@ -226,12 +230,13 @@ def build_layout(checked: CheckedSystem, order: Sequence[int]) -> Layout:
     inputs = tuple(tuple((nm, pos[src]) for nm, src in lst) for lst in ins)
     rank = {i: j for j, i in enumerate(order)}
     comp_of = {c.name: i for i, c in enumerate(checked.components)}
-    late = tuple(i for i in order
-                 if any(rank[comp_of[cn.src]] >= rank[i] for cn in conns if cn.dst == checked.components[i].name))
+    ins_of = [[cn for cn in conns if cn.dst == c.name] for c in checked.components]
+    late = tuple(i for i in order if any(rank[comp_of[cn.src]] >= rank[i] for cn in ins_of[i]))
+    only_late = tuple(i for i in late if all(rank[comp_of[cn.src]] >= rank[i] for cn in ins_of[i]))
     record_idx = np.array([pos[split_ref(r)] for r in checked.record], dtype=np.intp)
     comp_by = {c.name: c for c in checked.components}
     types = tuple(comp_by[cn].variables[vn].type for cn, vn in names)
-    return Layout(tuple(names), tuple(reads), inputs, record_idx, late, types)
+    return Layout(tuple(names), tuple(reads), inputs, record_idx, late, types, only_late)
 
 
 _BYTE_PTR = ctypes.POINTER(ctypes.c_uint8)
@@ -496,7 +501,8 @@ def run_loop(layout: Layout, plans: Sequence[Plan], values: np.ndarray, algorith
     if algorithm == "jacobi":
         _jacobi(plans, values, t0, h, n, recorder, stop, fault_of, ms, tick)
     else:
-        _gauss_seidel(plans, values, order, layout.late, t0, h, n, recorder, stop, fault_of, ms, tick)
+        _gauss_seidel(plans, values, order, layout.late, layout.only_late, t0, h, n, recorder, stop, fault_of, ms,
+                      tick)
 
 
 class _Tick:
@@ -517,13 +523,16 @@ def _step_args(p: Plan, t: ctypes.c_double, hc: float) -> tuple:
 _NO_SET_PRIOR = ctypes.c_int(1)
 
 
-def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of, ms, tick) -> None:
+def _gauss_seidel(plans, values, order, late, only_late, t0, h, n, recorder, stop, fault_of, ms, tick) -> None:
     record = recorder.record
     isfinite = math.isfinite
     zeros = np.zeros_like(values)
     finite_dot = values.dot  # values @ 0: 0.0 when every entry is finite, nan otherwise (never overflows)
     late_set = set(late)
     t_arg = ctypes.c_double(t0)  # every doStep's communication point: one value set per macro step
+    # a component without feedthrough whose inputs all come later in the order sets them once, after
+    # the visits (``again``): set during its visit, they would be overwritten before anything read them
+    early = [plans[i].feedthrough or i not in only_late for i in range(len(plans))]
 
     def build(r: int) -> tuple:
         """The call lists of a step k = r (mod period): who samples, who steps, whose outputs are read."""
@@ -532,7 +541,7 @@ def _gauss_seidel(plans, values, order, late, t0, h, n, recorder, stop, fault_of
         # bind the named fields to locals once (attribute look-ups cost more than the calls)
         visit = [(p.set_real, p.get_real, p.get_args, p.n_in, p.set_args, p.in_view, p.src_idx, p.feedthrough,
                   p.instance, fault_of[i], p.typed_set, p.typed_get)
-                 for i, p in ((i, plans[i]) for i in order) if on[i]]
+                 for i, p in ((i, plans[i]) for i in order) if on[i] and early[i]]
         again = [(p.set_real, p.n_in, p.set_args, p.in_view, p.src_idx, p.instance, fault_of[i], p.typed_set)
                  for i, p in ((i, plans[i]) for i in order)
                  if on[i] and i in late_set and (p.n_in or p.typed_set is not None)]
