@@ -53,8 +53,8 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 from fmpy.fmi3 import (FMU3Slave, fmi3Boolean, fmi3Float64, fmi3InstanceEnvironment,
                        fmi3IntermediateUpdateCallback, fmi3LogMessageCallback, fmi3ValueReference)
 
-__all__ = ["CALL_TYPE", "CALL_TYPE3", "C_TYPE", "C_TYPE3", "FMI3_NAME", "HOT_ARGS", "OBJECT_CALLS", "STATUS", "call_type",
-           "CallHook", "FmiCallError", "Functions", "Instance", "Instance3",
+__all__ = ["CALL_TYPE", "CALL_TYPE3", "C_TYPE", "C_TYPE3", "FMI3_NAME", "HOT_ARGS", "OBJECT_CALLS", "STATUS",
+           "call_type", "CallHook", "FmiCallError", "Functions", "Instance", "Instance3",
            "open_instance", "remove_unpacked", "unpack"]
 
 log = logging.getLogger(__name__)

@@ -67,8 +67,8 @@ import numpy as np
 
 from .checks import CheckedSystem
 from .faults import FaultInjector
-from .fmi import (C_TYPE, C_TYPE3, FMI3_NAME, OBJECT_CALLS, CallHook, FmiCallError, Functions, Instance, Instance3,
-                  call_type)
+from .fmi import (C_TYPE, C_TYPE3, FMI3_NAME, HOT_ARGS, OBJECT_CALLS, CallHook, FmiCallError, Functions, Instance,
+                  Instance3, call_type)
 from .results import Recorder
 from .system import SystemFileError, SystemFileWarning, split_ref
 
@@ -374,7 +374,7 @@ def build_plans(layout: Layout, checked: CheckedSystem, instances: Sequence[Inst
     ``texts`` (as long as ``values``) holds the String entries; needed only if there are some."""
     assert values.shape == (max(len(layout.names), 1),) and values.flags.c_contiguous
     base = values.ctypes.data
-    dptr = ctypes.POINTER(ctypes.c_double)
+    comp_t, _, count_t, dptr = HOT_ARGS["get_real"]  # fmi2SetReal's are the same
     plans = []
     for inst, c, rd_all, ins_all in zip(instances, checked.components, layout.reads, layout.inputs):
         outs = _blocks(layout, c.name, rd_all, c)
@@ -390,14 +390,13 @@ def build_plans(layout: Layout, checked: CheckedSystem, instances: Sequence[Inst
         t_out = [(ct, vrs(nms), first) for ct, nms, first in outs if ct != "Real"]
         t_in = [(ct, vrs(nms), first, [src_of[nm] for nm in nms]) for ct, nms, first in inb if ct != "Real"]
         typed = TypedIO(inst, fns, t_out, t_in, values, texts) if t_out or t_in else None
-        handle = ctypes.c_void_p(fns.component)
+        handle = comp_t(fns.component)
         plans.append(Plan(
             instance=inst, component=handle,
             set_real=fns.set_real, get_real=fns.get_real, do_step=fns.do_step,
-            get_args=(handle, _vr_array(vrs(rd)), ctypes.c_size_t(len(rd)), ctypes.cast(base + 8 * o0, dptr)),
+            get_args=(handle, _vr_array(vrs(rd)), count_t(len(rd)), ctypes.cast(base + 8 * o0, dptr)),
             n_out=len(rd),
-            set_args=(handle, _vr_array(vrs(nm for nm, _ in ins)), ctypes.c_size_t(len(ins)),
-                      ctypes.cast(base + 8 * i0, dptr)),
+            set_args=(handle, _vr_array(vrs(nm for nm, _ in ins)), count_t(len(ins)), ctypes.cast(base + 8 * i0, dptr)),
             n_in=len(ins), in_view=values[i0:i0 + len(ins)],
             src_idx=np.array([src for _, src in ins], dtype=np.intp),
             feedthrough=ft is None or bool(ft),
@@ -514,13 +513,14 @@ class _Tick:
         self.first = self.every if progress is not None else n + 1
 
 
+_, _STEP_T, _STEP_H, _FLAG_T = HOT_ARGS["do_step"]
+#: ``noSetFMUStatePriorToCurrentPoint``: the master never rolls an FMU back
+_NO_SET_PRIOR = _FLAG_T(1)
+
+
 def _step_args(p: Plan, t: ctypes.c_double, hc: float) -> tuple:
     """``fmi2DoStep``'s argument list for plan ``p``: the shared ``t`` (set once per step), its step ``hc``."""
-    return p.component, t, ctypes.c_double(hc), _NO_SET_PRIOR
-
-
-#: ``noSetFMUStatePriorToCurrentPoint``: the master never rolls an FMU back
-_NO_SET_PRIOR = ctypes.c_int(1)
+    return p.component, t, _STEP_H(hc), _NO_SET_PRIOR
 
 
 def _gauss_seidel(plans, values, order, late, only_late, t0, h, n, recorder, stop, fault_of, ms, tick) -> None:
@@ -529,7 +529,7 @@ def _gauss_seidel(plans, values, order, late, only_late, t0, h, n, recorder, sto
     zeros = np.zeros_like(values)
     finite_dot = values.dot  # values @ 0: 0.0 when every entry is finite, nan otherwise (never overflows)
     late_set = set(late)
-    t_arg = ctypes.c_double(t0)  # every doStep's communication point: one value set per macro step
+    t_arg = _STEP_T(t0)  # every doStep's communication point: one value set per macro step
     # a component without feedthrough whose inputs all come later in the order sets them once, after
     # the visits (``again``): set during its visit, they would be overwritten before anything read them
     early = [plans[i].feedthrough or i not in only_late for i in range(len(plans))]
@@ -615,7 +615,7 @@ def _jacobi(plans, values, t0, h, n, recorder, stop, fault_of, ms, tick) -> None
     isfinite = math.isfinite
     zeros = np.zeros_like(values)
     finite_dot = values.dot  # values @ 0: 0.0 when every entry is finite, nan otherwise (never overflows)
-    t_arg = ctypes.c_double(t0)  # every doStep's communication point: one value set per macro step
+    t_arg = _STEP_T(t0)  # every doStep's communication point: one value set per macro step
 
     def build(r: int) -> tuple:
         """The call lists of a step k = r (mod period): who samples and steps, whose outputs are read."""
