@@ -206,11 +206,14 @@ class FigureProcess:
     still running and removes the temporary folder.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, command: Sequence[str] | None = None) -> None:
+        """``command``: the child's command line (default: this module under this interpreter)."""
         self._dir = Path(tempfile.mkdtemp(prefix="ftcfmu-figures-"))
+        # what the child prints (its stdout too) is passed on at finish(), or quoted if it failed
+        self._err = open(self._dir / "stderr.txt", "w+b")
         # a session of its own: Ctrl-C reaches the parent only, which stops the child (close)
-        self._proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
-                                      stdout=subprocess.PIPE, start_new_session=True)
+        self._proc = subprocess.Popen(list(command or [sys.executable, "-m", __name__]), stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE, stderr=self._err, start_new_session=True)
         self._gone = False  # the child ended early: finish() says why
 
     def _send(self, msg: Any) -> None:
@@ -245,19 +248,24 @@ class FigureProcess:
         except (EOFError, pickle.UnpicklingError):
             status, got = "died", None
         code = self._proc.wait()
+        self._err.seek(0)
+        printed = self._err.read().decode("utf-8", "replace")
         self.close()
         if status == "ok":
+            sys.stderr.write(printed)  # e.g. matplotlib's warnings
             return [Path(p) for p in got]
         if status == "error":
             raise got
-        raise ChildProcessError(f"figures: the drawing process ended with status {code} before the figures")
+        last = printed.strip().splitlines()[-1:] or [""]
+        raise ChildProcessError(f"figures: the drawing process ended with status {code} before the figures"
+                                + (f" ({last[0].strip()})" if last[0].strip() else ""))
 
     def close(self) -> None:
         """Stop the child if it still runs; remove the temporary folder (idempotent)."""
         if self._proc.poll() is None:
             self._proc.kill()
             self._proc.wait()
-        for f in (self._proc.stdin, self._proc.stdout):
+        for f in (self._proc.stdin, self._proc.stdout, self._err):
             try:
                 f.close()
             except OSError:

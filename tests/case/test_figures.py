@@ -110,6 +110,21 @@ def test_dead_child_and_close(tmp_path):
     assert fp._proc.poll() is not None and not folder.exists()
 
 
+def test_child_that_cannot_start_is_one_line(tmp_path):
+    """A child that fails before its protocol (here: an interpreter that cannot import a module) is a
+    ChildProcessError quoting the last line it printed (nothing printed on this process's stderr)."""
+    fp = FigureProcess([sys.executable, "-I", "-c", "import ftcfmu_not_there"])
+    folder = fp._dir
+    try:
+        fp.start(SETTINGS, 1e-3, tmp_path)
+        with pytest.raises(ChildProcessError, match=r"status 1 .*ModuleNotFoundError: No module named "
+                                                    r"'ftcfmu_not_there'\)$"):
+            fp.finish()
+    finally:
+        fp.close()
+    assert not folder.exists()
+
+
 def test_child_prints_nothing_on_stdout_and_ends_with_its_parent(tmp_path):
     """The child of a parent that ends without finish() (EOF on its stdin) ends quietly."""
     code = ("from ftcfmu.orchestration.figures import FigureProcess, FigureSettings\n"
