@@ -129,7 +129,13 @@ class RunStats:
 
 
 class CallTimer:
-    """Call hook summing the time spent inside the hot-path FMI calls (for benchmarks)."""
+    """Call hook summing the time spent inside the hot-path FMI calls (for benchmarks).
+
+    It passes the arguments through (``ctypes_args``), so it times the very calls of an
+    untimed run (:data:`~ftcfmu.orchestration.fmi.CallHook`).
+    """
+
+    ctypes_args = True
 
     def __init__(self) -> None:
         self.total = 0.0
@@ -349,7 +355,7 @@ class Master:
                 if stop[0]:
                     raise LoopStop(t0)
                 for p in plans:
-                    p.instance.check("fmi2GetReal", p.get_real(p.component, p.out_vr, p.n_out, p.out_ptr))
+                    p.instance.check("fmi2GetReal", p.get_real(*p.get_args))
                     if p.typed_get is not None:
                         p.typed_get()
                 for p in plans:
@@ -477,7 +483,8 @@ class Master:
 
 def run(system: System, algorithm: str | None = None, out_dir: str | Path | None = None,
         *, csv_name: str = "results.csv", keep_rows: bool = True, flush_every: int = 100,
-        fmu_logging: bool = True, progress: "RunProgress | None" = None) -> np.ndarray:
+        fmu_logging: bool = True, progress: "RunProgress | None" = None,
+        session: Session | None = None) -> np.ndarray:
     """Check and simulate a system.
 
     Parameters
@@ -495,6 +502,9 @@ def run(system: System, algorithm: str | None = None, out_dir: str | Path | None
         array with the same fields is returned.
     progress : RunProgress, optional
         A progress display (:mod:`~ftcfmu.orchestration.progress`; the CLI's bar).
+    session : Session, optional
+        FMU instances kept across runs (:mod:`~ftcfmu.orchestration.session`); default: a
+        private one, closed at the end.
 
     Returns
     -------
@@ -513,4 +523,5 @@ def run(system: System, algorithm: str | None = None, out_dir: str | Path | None
     """
     master = Master(system, algorithm=algorithm, fmu_logging=fmu_logging)
     out_csv = Path(out_dir) / csv_name if out_dir is not None else None
-    return master.run(out_csv=out_csv, keep_rows=keep_rows, flush_every=flush_every, progress=progress)
+    return master.run(out_csv=out_csv, keep_rows=keep_rows, flush_every=flush_every, progress=progress,
+                      session=session)
