@@ -251,6 +251,23 @@ def test_bank_matches_core(bank_fmpy, loop):
                                   np.where(np.isnan(loop.alarm_times), -1.0, loop.alarm_times))
 
 
+def test_bank_times_before_minus_one(unzipped, loop, bank_fmpy):
+    """Start time -5 s: the latched times are the t = 0 run's minus 5 (below -1: kept as they are), -1 before."""
+    t0 = -5.0
+    inp = signal(Y + U, np.hstack([loop.y, loop.u]))
+    inp["time"] += t0
+    res = simulate_fmu(unzipped["UioBank"], start_time=t0, stop_time=STOP + t0, step_size=H, output_interval=H,
+                       input=inp, output=BANK_OUT)
+    ref, times = bank_fmpy, ("detection_time", "alarm_time[1]", "alarm_time[2]")
+    rest = [name for name in BANK_OUT if name not in times]
+    np.testing.assert_allclose(columns(res, rest), columns(ref, rest), rtol=0, atol=ATOL)  # time-invariant
+    for name in times:
+        before = ref[name] == -1.0
+        assert np.all(res[name][before] == -1.0), name
+        np.testing.assert_allclose(res[name][~before], ref[name][~before] + t0, rtol=0, atol=1e-12)
+    assert res["detection_time"][-1] < -1.0  # the case that needs the nan test, not max(t, -1)
+
+
 def test_bank_residual_estimator_matches_core(unzipped):
     """Estimator 3 (residual) with noise_std: the FMU's gamma_hat and gamma_std equal the core's."""
     cfg = dict(threshold=(1.3e-3, 1.3e-3), residual_tau=0.01, tau_gamma=1.0, method="residual", noise_std=1e-3)
