@@ -209,6 +209,7 @@ class UioBank(FtcSlave):
 
     # ------------------------------------------------------------ configuration
     def setup_experiment(self, start_time: float, stop_time: float | None = None, tolerance: float | None = None):
+        """Keep the start time: it bounds every latched alarm time from below (:meth:`_bind_outputs`)."""
         self._start_time = float(start_time)
 
     def exit_initialization_mode(self):
