@@ -780,8 +780,8 @@ class Diagnoser:
             s_fz = ag * s_fz + fz
             s_uz = ag * s_uz + uz
             if s_uz > weight * u2:  # guard: mean of u z over the window above u_min^2
-                ratio = -s_fz / s_uz
-                gamma = 0.0 if ratio < 0.0 else gamma_max if ratio > gamma_max else ratio  # clip (min, max calls cost more)
+                ratio = -s_fz / s_uz  # clipped to [0, gamma_max] (as min(max()), without their calls' cost)
+                gamma = 0.0 if ratio < 0.0 else gamma_max if ratio > gamma_max else ratio
             bf += fz
             bu += uz
             bk += 1.0

@@ -65,10 +65,11 @@ def all_actuator_gamma(fhat, u, alarms, cfg: DiagnoserConfig):
                     s[n] = np.where(done, v, s[n])
                 g = gamma
                 v0 = s["vaa"] + 2.0 * g * s["vac"] + g * g * s["vcc"]
-                var = np.maximum(np.maximum(v0 + 2.0 * (s["waa"] + g * s["wac"] + g * g * s["wcc"]), VAR_FLOOR * v0), 0.0)
+                lag = v0 + 2.0 * (s["waa"] + g * s["wac"] + g * g * s["wcc"])
+                var = np.maximum(np.maximum(lag, VAR_FLOOR * v0), 0.0)
                 known = (s["bn"] >= MIN_BATCHES) & ok
-                std = np.where(done, np.where(known, np.sqrt(var) / np.where(known, s["suz"], 1.0), GAMMA_STD_UNKNOWN),
-                               std)
+                sd = np.where(known, np.sqrt(var) / np.where(known, s["suz"], 1.0), GAMMA_STD_UNKNOWN)
+                std = np.where(done, sd, std)
         out_g[k] = gamma * alarms[k]
         out_s[k] = np.where(alarms[k] > 0, std, GAMMA_STD_UNKNOWN)
     return out_g, out_s
