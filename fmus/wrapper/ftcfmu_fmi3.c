@@ -512,7 +512,8 @@ static fmi3Status do_step(Comp *c, double t, double h, fmi3Boolean *terminate)
     PyObject *r = call_step(c->m_do_step, t, h, &c->h_obj);
     if (!r) return py_fail(c, "do_step");
     fmi3Status st = fmi3OK;
-    PyObject *status = py.PyObject_GetAttrString(r, "status");
+    /* a bool (ftcfmu's slaves): no attribute lookup, which would raise and clear an AttributeError */
+    PyObject *status = r == py.True || r == py.False ? NULL : py.PyObject_GetAttrString(r, "status");
     if (status) {
         long s = py.PyLong_AsLong(status);
         st = s >= fmi3OK && s <= fmi3Fatal ? (fmi3Status)s : fmi3Error;

@@ -84,7 +84,8 @@ static struct {
     PY_FUNCS(X)
 #undef X
     PyObject *None;
-    PyObject *Type; /* &PyType_Type */
+    PyObject *Type;        /* &PyType_Type */
+    PyObject *True, *False; /* Py_True, Py_False */
     /* optional (NULL if the Python lacks it): exported since 3.9, limited API from 3.12 */
     PyObject *(*PyObject_Vectorcall)(PyObject *, PyObject *const *, size_t, PyObject *);
 } py;
@@ -183,8 +184,11 @@ static int resolve(void *handle, const char *where)
         dlsym(handle, "PyObject_Vectorcall");
     py.None = (PyObject *)dlsym(handle, "_Py_NoneStruct");
     py.Type = (PyObject *)dlsym(handle, "PyType_Type");
-    if (!py.None || !py.Type) {
-        snprintf(g_error, sizeof g_error, "%s lacks _Py_NoneStruct/PyType_Type", where);
+    py.True = (PyObject *)dlsym(handle, "_Py_TrueStruct");
+    py.False = (PyObject *)dlsym(handle, "_Py_FalseStruct");
+    if (!py.None || !py.Type || !py.True || !py.False) {
+        snprintf(g_error, sizeof g_error, "%s lacks _Py_NoneStruct/PyType_Type/_Py_TrueStruct/_Py_FalseStruct",
+                 where);
         return -1;
     }
     return 0;
