@@ -63,6 +63,16 @@ typedef struct {
     PyObject *cls, *inst, *log_queue;
     PyObject *m_set_real, *m_get_real, *m_do_step; /* set_float64, get_float64, do_step */
     PyObject *h_obj; /* the last step size as a Python float (call_step reuses it) */
+    /* The slave's I/O buffer (FtcSlave._ftcfmu_io, ftcfmu_io.h), NULL for other slaves: as in
+     * ftcfmu_fmi2.c, fmi3SetFloat64 of inputs and fmi3GetFloat64 of inputs/outputs use it directly. */
+    double *io_buf;
+    size_t io_size;
+    int *io_flags;
+    int32_t *io_index;
+    unsigned char *io_kind;
+    size_t io_n;
+    PyObject *io_keep;
+    PyObject *m_refresh;
     char **strings; /* fmi3GetString results, valid until the next call */
     size_t n_strings;
     double last_successful_time;
@@ -84,6 +94,7 @@ static void emit_log(const Comp *c, fmi3Status s, const char *category, const ch
 }
 
 #include "ftcfmu_slave.h"
+#include "ftcfmu_io.h" /* the I/O buffer: attach, stale flag, fast set/get */
 
 /* ------------------------------------------------------------------------- */
 /* instance                                                                    */
@@ -97,9 +108,17 @@ static void clear_strings(Comp *c)
 
 static void drop_instance(Comp *c)
 {
-    PyObject **objs[] = {&c->inst, &c->log_queue, &c->m_set_real, &c->m_get_real, &c->m_do_step, &c->h_obj};
+    PyObject **objs[] = {&c->inst, &c->log_queue, &c->m_set_real, &c->m_get_real, &c->m_do_step, &c->h_obj,
+                         &c->io_keep, &c->m_refresh};
     for (size_t j = 0; j < sizeof objs / sizeof objs[0]; j++)
         if (*objs[j]) { py.Py_DecRef(*objs[j]); *objs[j] = NULL; }
+    free(c->io_index);
+    free(c->io_kind);
+    c->io_index = NULL;
+    c->io_kind = NULL;
+    c->io_buf = NULL;
+    c->io_flags = NULL;
+    c->io_n = c->io_size = 0;
 }
 
 static int make_instance(Comp *c)
@@ -127,7 +146,10 @@ static int make_instance(Comp *c)
     /* bound methods of the hot path, looked up once */
     if (!(c->m_set_real = py.PyObject_GetAttrString(c->inst, "set_float64"))) goto out;
     if (!(c->m_get_real = py.PyObject_GetAttrString(c->inst, "get_float64"))) goto out;
-    if (!(c->m_do_step = py.PyObject_GetAttrString(c->inst, "do_step"))) goto out;
+    if (attach_io(c) != 0) goto out;
+    /* with the buffer, one Python call per step: the step and the refreshed outputs */
+    if (!(c->m_do_step = py.PyObject_GetAttrString(c->inst, c->io_buf ? "_ftcfmu_step" : "do_step"))) goto out;
+    if (c->io_buf && !(c->m_refresh = py.PyObject_GetAttrString(c->inst, "_ftcfmu_refresh"))) goto out;
     rc = 0;
 out:
     if (v) py.Py_DecRef(v);
@@ -315,6 +337,7 @@ static fmi3Status call_method(Comp *c, const char *method, PyObject *a, PyObject
 {
     PyObject *m = py.PyObject_GetAttrString(c->inst, method);
     PyObject *r = m ? py.PyObject_CallFunctionObjArgs(m, a, b, NULL) : NULL;
+    if (strncmp(method, "get_", 4) != 0 && strcmp(method, "_get_fmu_state") != 0) mark_stale(c);
     if (m) py.Py_DecRef(m);
     if (a) py.Py_DecRef(a);
     if (b) py.Py_DecRef(b);
@@ -405,6 +428,7 @@ static const char *GETTERS[] = {"get_float64", "get_int32", "get_int64", "get_bo
 static fmi3Status set_values(Comp *c, int type, const fmi3ValueReference vr[], size_t nvr, const void *values,
                              size_t n)
 {
+    mark_stale(c); /* a parameter, or a batch the buffer does not hold */
     PyObject *vrs = vr_list(vr, nvr), *vals = py.PyList_New((Py_ssize_t)n);
     for (size_t i = 0; vals && i < n; i++) {
         PyObject *v = to_py(type, values, i);
@@ -499,7 +523,19 @@ static fmi3Status get_values(Comp *c, int type, const fmi3ValueReference vr[], s
         GIL_CALL(get_values(c, tag, vr, nvr, values, n)); \
     }
 
-VALUE_FUNCS(Float64, fmi3Float64, T_REAL)
+EXPORT fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
+                                 const fmi3Float64 values[], size_t n)
+{
+    if (n == nvr && fast_set(c, vr, nvr, values)) return fmi3OK; /* scalars, inputs only */
+    GIL_CALL(set_values(c, T_REAL, vr, nvr, values, n));
+}
+EXPORT fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 values[],
+                                 size_t n)
+{
+    int st = n == nvr ? fast_get(c, vr, nvr, values) : -1;
+    if (st >= 0) return (fmi3Status)st;
+    GIL_CALL(get_values(c, T_REAL, vr, nvr, values, n));
+}
 VALUE_FUNCS(Int32, fmi3Int32, T_INT32)
 VALUE_FUNCS(Int64, fmi3Int64, T_INT64)
 VALUE_FUNCS(Boolean, fmi3Boolean, T_BOOL)
@@ -510,7 +546,10 @@ VALUE_FUNCS(String, fmi3String, T_STRING)
 static fmi3Status do_step(Comp *c, double t, double h, fmi3Boolean *terminate)
 {
     PyObject *r = call_step(c->m_do_step, t, h, &c->h_obj);
-    if (!r) return py_fail(c, "do_step");
+    if (!r) {
+        mark_stale(c); /* a step that raised may have changed part of the state */
+        return py_fail(c, "do_step");
+    }
     fmi3Status st = fmi3OK;
     /* a bool (ftcfmu's slaves): no attribute lookup, which would raise and clear an AttributeError */
     PyObject *status = r == py.True || r == py.False ? NULL : py.PyObject_GetAttrString(r, "status");
@@ -535,6 +574,7 @@ static fmi3Status do_step(Comp *c, double t, double h, fmi3Boolean *terminate)
     py.Py_DecRef(r);
     drain_log(c);
     if (st <= fmi3Warning) c->last_successful_time = t + h;
+    else mark_stale(c);
     return st;
 }
 

@@ -295,3 +295,54 @@ def test_fmi3_step_failure_names_the_fmi3_call(built_fmus, built_fmus3):
         Master(mixed).run(hook=hook)
     assert ei.value.component == "plant" and ei.value.call == "fmi3DoStep"
     assert ei.value.time == pytest.approx(0.5, abs=1e-12)
+
+
+@pytest.mark.parametrize("name, feedthrough", [("VtolPlant", None), ("PimController", "u[1]")])
+def test_fmi3_hot_path_python_calls(built_fmus3, tmp_path, name, feedthrough):
+    """The FMI 3.0 wrapper's I/O buffer (ftcfmu_io.h, as in FMI 2.0): the Python functions entered
+    from C (``sys.setprofile``) are none for fmi3SetFloat64 of inputs or fmi3GetFloat64 of fresh
+    outputs, one ``_ftcfmu_step`` per fmi3DoStep, one refresh for a feedthrough output read after an
+    input was set; a batch with ``time`` (not in the buffer) goes through the slave's get_float64."""
+    from fmpy.fmi3 import FMU3Slave
+
+    fmu = built_fmus3[name]
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    ins = [v.name for v in md.modelVariables if v.causality == "input"]
+    outs = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Float64"]
+    entered: list[str] = []
+
+    def prof(frame, event, arg):
+        inside = lambda code: f"{os.sep}resources{os.sep}" in code.co_filename  # noqa: E731
+        if event == "call" and inside(frame.f_code) and (frame.f_back is None or not inside(frame.f_back.f_code)):
+            entered.append(frame.f_code.co_name)
+
+    def during(fn, *args):
+        entered.clear()
+        sys.setprofile(prof)
+        try:
+            value = fn(*args)
+        finally:
+            sys.setprofile(None)
+        return list(entered), value
+
+    unzip = fmpy.extract(str(fmu), str(tmp_path / "unzipped"))
+    s = FMU3Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=name, instanceName=name)
+    s.instantiate()
+    try:
+        s.enterInitializationMode(startTime=0.0)
+        s.exitInitializationMode()
+        get = lambda names: s.getFloat64([vr[n] for n in names])  # noqa: E731
+        put = lambda k: s.setFloat64([vr[n] for n in ins], [0.01 * (i + k) for i in range(len(ins))])  # noqa: E731
+        get(outs)
+        for k in range(3):
+            assert during(put, k)[0] == []
+            if feedthrough is not None:
+                assert during(get, [feedthrough])[0] == ["_ftcfmu_refresh"]
+            assert during(s.doStep, k * 1e-3, 1e-3)[0] == ["_ftcfmu_step"]
+            assert during(get, outs + ins)[0] == []
+        calls, values = during(get, ["time"] + outs[:1])
+        assert calls == ["get_float64"] and values[0] == pytest.approx(3e-3)  # time advanced by the steps
+    finally:
+        s.terminate()
+        s.freeInstance()
