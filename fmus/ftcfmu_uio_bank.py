@@ -261,5 +261,4 @@ class UioBank(FtcSlave):
             np.fmax(times, -1.0, out=times)  # fmax ignores nan
         else:
             np.copyto(times, -1.0, where=np.isnan(times, out=self._not_yet))
-        self._stale = True
-        return True
+        return True  # the outputs are marked stale by whoever called the step (FtcSlave)

@@ -14,6 +14,7 @@ state.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import replace
 
 import numpy as np
@@ -148,16 +149,18 @@ class VtolPlant(FtcSlave):
         if self.plant is not None and not self._fault_vrs.isdisjoint(vrs):
             self._refault()
 
+    @functools.cached_property
+    def _fault_vrs(self) -> frozenset[int]:
+        """Value references of ``fault_gamma/onset/ramp[i]`` (found once: set_real runs every step in some hosts)."""
+        names = {f"{a}[{i + 1}]" for a in ("fault_gamma", "fault_onset", "fault_ramp") for i in range(P)}
+        return frozenset(vr for vr, v in self.vars.items() if v.name in names)
+
     def _refault(self) -> None:
         """Rebuild the fault model from the fault parameters if they changed (a bad value: an error naming it)."""
         faults = self._faults()
         if faults != self.plant.config.faults:
             self.plant = DiscretePlant(replace(self.plant.config, faults=faults))
 
-    @property
-    def _fault_vrs(self) -> frozenset[int]:
-        names = {f"{a}[{i + 1}]" for a in ("fault_gamma", "fault_onset", "fault_ramp") for i in range(P)}
-        return frozenset(vr for vr, v in self.vars.items() if v.name in names)
 
     def setup_experiment(self, start_time, stop_time, tolerance):
         self._t0 = float(start_time)
