@@ -136,13 +136,7 @@ static void drop_instance(Comp *c)
                          &c->io_keep, &c->m_refresh, &c->h_obj};
     for (size_t j = 0; j < sizeof objs / sizeof objs[0]; j++)
         if (*objs[j]) { py.Py_DecRef(*objs[j]); *objs[j] = NULL; }
-    free(c->io_index);
-    free(c->io_kind);
-    c->io_index = NULL;
-    c->io_kind = NULL;
-    c->io_buf = NULL;
-    c->io_flags = NULL;
-    c->io_n = c->io_size = 0;
+    detach_io(c);
 }
 
 static int make_instance(Comp *c)

@@ -66,6 +66,18 @@ out:
 }
 
 /* Every output stale: after any call into the slave other than the hot path. */
+/* Forget the I/O buffer (the keep-alive reference is dropped with the instance's other objects). */
+static void detach_io(Comp *c)
+{
+    free(c->io_index);
+    free(c->io_kind);
+    c->io_index = NULL;
+    c->io_kind = NULL;
+    c->io_buf = NULL;
+    c->io_flags = NULL;
+    c->io_n = c->io_size = 0;
+}
+
 static void mark_stale(Comp *c)
 {
     if (c->io_flags) *c->io_flags = STALE_ALL;
