@@ -235,6 +235,15 @@ def time_phase(fmu, u: np.ndarray, k0: int, k1: int, repeat: int, cycles: int) -
     return best
 
 
+def _initialised(cls: type, instance_name: str):
+    """A slave object of ``cls`` through setup and initialisation (t0 = 0)."""
+    s = cls(instance_name=instance_name)
+    s.setup_experiment(0.0, None, None)
+    s.enter_initialization_mode()
+    s.exit_initialization_mode()
+    return s
+
+
 class InProcess:
     """A slave class instantiated in this process and driven through its Python methods."""
 
@@ -242,10 +251,7 @@ class InProcess:
         from pythonfmu.enums import Fmi2Causality
         from pythonfmu.variables import Real
 
-        self.s = cls(instance_name=f"{name}_py")
-        self.s.setup_experiment(0.0, None, None)
-        self.s.enter_initialization_mode()
-        self.s.exit_initialization_mode()
+        self.s = _initialised(cls, f"{name}_py")
         vr = {v.name: r for r, v in self.s.vars.items()}
         self.in_vr = [vr[n] for n in INPUTS[name]]
         self.out_vr = [r for r, v in self.s.vars.items() if v.causality == Fmi2Causality.output and isinstance(v, Real)]
@@ -261,10 +267,7 @@ class InProcessStep:
     """A slave driven as ftcfmu's wrapper drives it: inputs into its I/O buffer, one ``_ftcfmu_step``."""
 
     def __init__(self, cls: type, name: str):
-        self.s = cls(instance_name=f"{name}_step")
-        self.s.setup_experiment(0.0, None, None)
-        self.s.enter_initialization_mode()
-        self.s.exit_initialization_mode()
+        self.s = _initialised(cls, f"{name}_step")
         vr = {v.name: r for r, v in self.s.vars.items()}
         self.idx = np.array([self.s._buf_index[vr[n]] for n in INPUTS[name]])
         self.buf, self.step = self.s._buf, self.s._ftcfmu_step

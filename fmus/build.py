@@ -50,7 +50,7 @@ import time
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Callable, Iterable, Sequence
 
 __all__ = [
     "FMI_VERSIONS",
@@ -100,7 +100,7 @@ WRAPPER_SOURCE = FMUS_DIR / "wrapper" / "ftcfmu_fmi2.c"
 WRAPPER3_SOURCE = FMUS_DIR / "wrapper" / "ftcfmu_fmi3.c"
 #: The Python run time both wrappers include (one owner); part of every wrapper's cache key.
 WRAPPER_SHARED = tuple(FMUS_DIR / "wrapper" / n for n in ("ftcfmu_python.h", "ftcfmu_slave.h", "ftcfmu_state.h",
-                                                         "ftcfmu_io.h"))
+                                                         "ftcfmu_io.h", "ftcfmu_instance.h"))
 #: Compiler flags of the wrapper; no libpython at link time (it is dlopen'ed, see the source).
 WRAPPER_FLAGS = ("-shared", "-fPIC", "-O2", "-std=c11", "-fvisibility=hidden", "-Wall",
                  "-Wl,-z,defs")
@@ -546,6 +546,21 @@ _MD_ORDER = ("CoSimulation", "ModelExchange", "UnitDefinitions", "TypeDefinition
              "ModelStructure")
 
 
+def _set_units(root: ET.Element, registry: dict, where: str, real_of: Callable[[str], ET.Element | None],
+               real_tag: str) -> None:
+    """Each declared unit onto its variable's ``real_of(name)`` element (None: not a real), then the UnitDefinitions."""
+    units: dict[str, str] = registry.get("units", {})
+    for name, unit in units.items():
+        if unit not in UNITS:
+            raise FmuBuildError(f"{where}: variable {name!r} has unknown unit {unit!r}; "
+                                f"known units: {sorted(UNITS)} (add it to fmus.build.UNITS)")
+        real = real_of(name)
+        if real is None:
+            raise FmuBuildError(f"{where}: variable {name!r} has a unit but is not {real_tag}")
+        real.set("unit", unit)
+    _write_unit_definitions(root, units)
+
+
 def _write_unit_definitions(root: ET.Element, units: dict[str, str]) -> None:
     """Replace ``UnitDefinitions`` by one ``Unit`` (with its SI ``BaseUnit``) per unit used (FMI 2.0 and 3.0)."""
     for old in root.findall("UnitDefinitions"):
@@ -582,17 +597,7 @@ def _patch_xml(xml: bytes, registry: dict, *, info: dict, model_name: str | None
     index = {sv.get("name"): i + 1 for i, sv in enumerate(svs)}
     by_name = {sv.get("name"): sv for sv in svs}
 
-    # units
-    units: dict[str, str] = registry.get("units", {})
-    for name, unit in units.items():
-        if unit not in UNITS:
-            raise FmuBuildError(f"{where}: variable {name!r} has unknown unit {unit!r}; "
-                                f"known units: {sorted(UNITS)} (add it to fmus.build.UNITS)")
-        real = by_name[name].find("Real")
-        if real is None:
-            raise FmuBuildError(f"{where}: variable {name!r} has a unit but is not Real")
-        real.set("unit", unit)
-    _write_unit_definitions(root, units)
+    _set_units(root, registry, where, lambda name: by_name[name].find("Real"), "Real")
 
     # model structure
     deps: dict[str, list[str] | None] = registry.get("depends_on", {})
@@ -651,15 +656,8 @@ def _patch_xml3(xml: bytes, registry: dict, *, info: dict, model_name: str | Non
     svs = list(root.find("ModelVariables"))
     by_name = {sv.get("name"): sv for sv in svs}
 
-    units: dict[str, str] = registry.get("units", {})
-    for name, unit in units.items():
-        if unit not in UNITS:
-            raise FmuBuildError(f"{where}: variable {name!r} has unknown unit {unit!r}; "
-                                f"known units: {sorted(UNITS)} (add it to fmus.build.UNITS)")
-        if by_name[name].tag != "Float64":
-            raise FmuBuildError(f"{where}: variable {name!r} has a unit but is not Float64")
-        by_name[name].set("unit", unit)
-    _write_unit_definitions(root, units)
+    _set_units(root, registry, where, lambda name: by_name[name] if by_name[name].tag == "Float64" else None,
+               "Float64")
 
     deps: dict[str, list[str] | None] = registry.get("depends_on", {})
     for old in root.findall("ModelStructure"):

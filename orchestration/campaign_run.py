@@ -204,17 +204,15 @@ class BranchJob:
 
 def run_branch_job(bj: BranchJob, fmu_dir: Path, session=None) -> list[dict[str, Any]]:
     """The rows of a :class:`BranchJob`; each job alone (:func:`run_job`) if the group cannot branch."""
-    from .master import BranchError, Master
+    from .master import Master
 
     session = session or worker_session()
     start = time.perf_counter()
     try:
         systems = [job_system(j, fmu_dir) for j in bj.jobs]
         out = Master(systems[0]).run_branches(bj.k_branch, systems, session=session)
-    except BranchError:
-        return [run_job(j, fmu_dir, session) for j in bj.jobs]
-    except Exception:  # noqa: BLE001 - the shared prefix failed: each scenario alone gives its own error
-        return [run_job(j, fmu_dir, session) for j in bj.jobs]
+    except Exception:  # noqa: BLE001 - BranchError (cannot branch) or the shared prefix failed:
+        return [run_job(j, fmu_dir, session) for j in bj.jobs]  # each alone gives its own row or error
     rows = []
     for j, res in zip(bj.jobs, out):
         if res is None:  # not run (an FMU failed fatally in an earlier branch)
