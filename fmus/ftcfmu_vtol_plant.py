@@ -143,11 +143,18 @@ class VtolPlant(FtcSlave):
 
         That is what lets a campaign branch many fault scenarios from one saved FMU state
         (:mod:`ftcfmu.orchestration.campaign_run`).  The fault model is rebuilt on the
-        spot; its state (``x``, the noise generator) is untouched.
+        spot; its state (``x``, the noise generator) is untouched.  A refused value (an
+        error status naming it) leaves every fault parameter as it was.
         """
+        if self.plant is None or self._fault_vrs.isdisjoint(vrs):
+            return super().set_real(vrs, values)
+        before = self.fault_gamma.copy(), self.fault_onset.copy(), self.fault_ramp.copy()
         super().set_real(vrs, values)
-        if self.plant is not None and not self._fault_vrs.isdisjoint(vrs):
+        try:
             self._refault()
+        except Exception:
+            self.fault_gamma[:], self.fault_onset[:], self.fault_ramp[:] = before
+            raise
 
     @functools.cached_property
     def _fault_vrs(self) -> frozenset[int]:

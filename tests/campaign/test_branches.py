@@ -72,3 +72,33 @@ def test_the_branch_step_must_be_inside_the_run(fmu_dir):
     for k in (0, round(STOP / H)):
         with pytest.raises(BranchError, match="branch step"):
             Master(s).run_branches(k, [s])
+
+
+@pytest.mark.parametrize("name, bad", [("fault_gamma[1]", float("nan")), ("fault_gamma[1]", float("inf")),
+                                       ("fault_gamma[1]", -0.5), ("fault_gamma[1]", 1e300),
+                                       ("fault_onset[1]", float("inf")), ("fault_ramp[1]", -1.0)])
+def test_a_refused_fault_parameter_while_stepping_leaves_the_plant_as_it_was(fmu_dir, name, bad):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave
+
+    path = str(fmu_dir / "VtolPlant.fmu")
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="plant")
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    s.doStep(0.0, H)
+    before = s.getReal([vr[name]])
+    with pytest.raises(FMICallException):
+        s.setReal([vr[name]], [bad])
+    assert s.getReal([vr[name]]) == before  # refused: the old value stands
+    s.setReal([vr["fault_gamma[1]"], vr["fault_onset[1]"]], [0.3, 2 * H])  # and a good one is taken
+    s.doStep(H, H)
+    s.doStep(2 * H, H)
+    assert s.getReal([vr["gamma[1]"]]) == [0.3]
+    s.terminate()
+    s.freeInstance()
