@@ -67,7 +67,8 @@ stepping is a pure function ``(state, y, u) -> state`` (the outputs are part of 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from math import sqrt
+from math import hypot, sqrt
+from typing import NamedTuple
 
 import numpy as np
 
@@ -156,6 +157,17 @@ def _spd_solve(J: list[float], d: int, b: list[float], prior: float):
             x[i] = (w[i] - sum(Lc[q * d + i] * x[q] for q in range(i + 1, d))) / Lc[i * d + i]
         out.append(x)
     return out[0][0], out[1]
+
+
+class _WindowConstants(NamedTuple):
+    """What the gamma window's update reads at every sample (:meth:`Diagnoser._estimate_gamma`), unpacked at once."""
+
+    forget: float  # the window's discount per sample
+    u2: float  # u_min ** 2: the guard on the window mean of u z
+    gamma_max: float
+    batch: int  # samples per batch (batch means)
+    lam1: float  # weight of a batch one batch older
+    lam2: float  # its square
 
 
 @dataclass(frozen=True)
@@ -291,6 +303,8 @@ class Diagnoser:
         self._batch = max(1, int(round(c.gamma_batch / c.h)))
         self._lam1 = self._alpha_g ** self._batch  # weight of a batch one batch older
         self._lam2 = self._alpha_g ** (2 * self._batch)  # weight^2 of a batch one batch older
+        self._window_constants = _WindowConstants(self._alpha_g, c.u_min ** 2, c.gamma_max, self._batch,
+                                                  self._lam1, self._lam2)
         if c.method in ("filtered", "ydot"):
             # continuous eq. (22) on the continuous design; observer run with y held
             self.full_c = design_full_uio(s, c.full_poles, dt=0.0)
@@ -313,7 +327,7 @@ class Diagnoser:
         self._make_layout()
         self._make_maps()
         L = self.layout  # the hot path's index lookups, once
-        self._k, self._have_prev, self._fhat, self._u_prev2 = L.k, L.have_prev, L.fhat, L.u_prev2
+        self._k, self._have_prev, self._fhat = L.k, L.have_prev, L.fhat
 
     def _design_whiteners(self) -> None:
         """Steady-state Kalman predictor of each bank residual's noise (the 'residual' estimator).
@@ -352,25 +366,30 @@ class Diagnoser:
         s, p = self.system, self.system.p
         parts = [  # the linear part, written by the step map in one go:
                  ("w_bank", sum(b.order for b in self.bank)), ("w_full", self.full.order),  # observers
+                 # the measurement of the step, held: [w_bank, w_full, y_held] is what the feedthrough
+                 # outputs read between a step and the next measurement (instant(state) without y)
+                 ("y_held", s.m),
                  ("w_prev", self.full.order), ("x2_prev", self.full.q),  # memory
-                 ("residuals", p * s.m), ("xhat", s.n),  # evaluations at t_k
-                 # u_k, u_{k-1} and the fault estimate of t_{k-1} (eq. 22): the gamma ratio reads the
-                 # last two in one go
-                 ("u_prev", p), ("u_prev2", p), ("fhat", p)]
+                 ("residuals", p * s.m), ("xhat", s.n)]  # evaluations at t_k
         if self.config.method == "residual":  # its linear filters, per bank observer (class docstring)
             r, k, d = self._wr, self._wk, self._wd
             parts += [("wh_r", p * r), ("delta", p * r), ("nu", p * r * r),  # states
                       ("rho_w", p * k), ("phi_w", p * k), ("chi_w", p * k * r)]  # whitened, at t_k
         parts += [
-                 # the rest: counters, residual evaluation and latched alarms, gamma least squares
-                 ("have_prev", None), ("k", None),
-                 # above: consecutive samples above threshold, counted only with a hold time
-                 ("r_f", p * s.m), ("norm_f", p), ("above", p), ("alarm", p), ("t_det", None), ("isolated", None),
-                 ("t_alarm", p),  # per-observer latch time (nan before): sequential faults
+                 # u_k, u_{k-1}, the fault estimate of t_{k-1} (eq. 22) and u_{k-2} (the discrete
+                 # estimator's instrument): the last linear parts, so that the gamma ratio's inputs
+                 # start the scan (below)
+                 ("u_prev", p), ("u_prev2", p), ("fhat", p), ("u_prev3", p),
+                 # the scan: u_prev2 .. k, what a step reads back as plain floats in one go (_scan_at)
+                 ("alarm", p),
                  # the gamma window, updated at every sample: its sums and total weight, the current
                  # batch's sums and sample count (batch means of the standard error), gamma and its report
                  ("S_fu", p), ("S_uu", p), ("S_w", p), ("B_fz", p), ("B_uz", p), ("B_k", p),
                  ("gamma", p), ("gamma_hat", p),
+                 ("have_prev", None), ("k", None),  # end of the scan
+                 # above: consecutive samples above threshold, counted only with a hold time
+                 ("r_f", p * s.m), ("norm_f", p), ("above", p), ("t_det", None), ("isolated", None),
+                 ("t_alarm", p),  # per-observer latch time (nan before): sequential faults
                  # updated once a batch: discounted sums of the batch products, number of batches,
                  # previous batch and lag-1 sums, the standard error
                  ("V_aa", p), ("V_ac", p), ("V_cc", p), ("B_n", p),
@@ -391,7 +410,13 @@ class Diagnoser:
         # ... and what a restart at actuator i's alarm sets them to: all 0, gamma_std unknown
         self._window_restart = (0.0,) * len(range(window.start, window.stop, p))
         self._batch_restart = (0.0,) * (len(range(batch.start, batch.stop, p)) - 1) + (GAMMA_STD_UNKNOWN,)
-        self._gamma_inputs = self.layout.span("u_prev2", "fhat")  # after a step: u_{k-1}, fhat_{k-1}
+        # the scan (one tolist per step) and where each of its parts sits in that list
+        L = self.layout
+        self._scan = L.span("u_prev2", "k")
+        at = lambda part: slice(part.start - self._scan.start, part.stop - self._scan.start)
+        self._scan_at = {"u_ref": at(L.u_prev2), "fhat": at(L.fhat), "instrument": at(L.u_prev3),
+                         "alarm": at(L.alarm), "window": at(window),
+                         "have_prev": L.have_prev - self._scan.start, "k": L.k - self._scan.start}
         if self.mismatch is not None:  # [|x_{k-1}|; |u_{k-1}|], adjacent: one product per step
             self._rb_xu = self.layout.span("rb_x", "rb_u")
         self.state_size = self.layout.size
@@ -408,7 +433,7 @@ class Diagnoser:
         """
         s, full, L = self.system, self.full, self.layout
         m, p, l, r = s.m, s.p, s.l, full.order
-        self._linear = L.span("w_bank", "chi_w" if self.config.method == "residual" else "fhat")
+        self._linear = L.span("w_bank", "u_prev3")
         nlin = self._linear.stop
         cols = Layout([("state", nlin), ("y", m), ("u", p)])
         M = np.zeros((nlin, cols.size))
@@ -435,8 +460,10 @@ class Diagnoser:
         # memory for the next sample
         M[L.w_prev, L.w_full] = np.eye(r)
         M[L.x2_prev] = x2
+        M[L.y_held, Y] = np.eye(m)
         M[L.u_prev, U] = np.eye(p)
         M[L.u_prev2, L.u_prev] = np.eye(p)
+        M[L.u_prev3, L.u_prev2] = np.eye(p)
         # discrete eq. (22): vhat_{k-1} = (xbar2_k - Abar21 w_{k-1} - Abar22 xbar2_{k-1}) / scale
         v = x2.copy()
         v[:, L.w_prev] -= full.Abar[r:, :r]
@@ -453,12 +480,12 @@ class Diagnoser:
         self.instant_map = np.hstack([M[rows, w], M[rows, Y]])
         self.instant_map.setflags(write=False)
         self._xhat_map = self.instant_map[p * m:]  # its xhat rows alone
-        # residual norms: sum of squares per observer as one product
+        # sum of squares per observer as one product (the mismatch bound's norms)
         self._block_sum = np.kron(np.eye(p), np.ones(m))
-        self._squares = np.zeros(p * m)  # scratch: squared residual entries (_latch_alarms)
         self._z = np.zeros(cols.size)  # scratch input of the step map (overwritten each step)
         self._zi = np.zeros(w.stop + m)  # scratch input of the instantaneous map
         self._w, self._zi_y = w, slice(w.stop, w.stop + m)
+        self._held = L.span("w_bank", "y_held")  # the same input, in the state after a step
 
     def _residual_rows(self, M: np.ndarray, cols: Layout) -> None:
         """The 'residual' estimator's filters in the step map (class docstring), per bank observer i.
@@ -502,24 +529,29 @@ class Diagnoser:
         return st
 
     # ------------------------------------------------------- instantaneous maps
-    def instant(self, state: np.ndarray, y: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    def instant(self, state: np.ndarray, y: np.ndarray | None, out: np.ndarray | None = None) -> np.ndarray:
         """``[residuals (p*m), xhat (n)]`` at the current sample (direct feedthrough of ``y``).
 
+        ``y``: the measurement; None: the one of the last step, held (the outputs of a
+        state after :meth:`step` until the next measurement, e.g. an FMU's after
+        ``doStep``: the same products of the same values).
         ``out``: a contiguous (p*m + n,) array to write them into (returned), e.g. an FMU's output buffer.
         """
-        zi, w = self._zi, self._w  # zi = [w_bank, w_full, y]
-        zi[w] = state[w]
-        zi[self._zi_y] = y
-        if out is None:
-            return self.instant_map @ zi
-        return np.dot(self.instant_map, zi, out=out)
+        if y is None:
+            zi = state[self._held]  # [w_bank, w_full, y_held]: adjacent in the layout
+        else:
+            zi, w = self._zi, self._w  # zi = [w_bank, w_full, y]
+            zi[w] = state[w]
+            zi[self._zi_y] = y
+        # ndarray.dot: np.dot's product without its Python-level dispatch (half the call cost here)
+        return self.instant_map.dot(zi) if out is None else self.instant_map.dot(zi, out)
 
     def xhat(self, state: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Eq. (21) from the current full-observer state and ``y`` (direct feedthrough)."""
         zi, w = self._zi, self._w
         zi[w] = state[w]
         zi[self._zi_y] = y
-        return self._xhat_map @ zi
+        return self._xhat_map.dot(zi)
 
     def residuals(self, state: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Residual vectors ``r_i = y - C xhat_i`` of the bank, shape (p, m)."""
@@ -540,32 +572,37 @@ class Diagnoser:
         z[self._z_y] = y
         z[self._z_u] = u
         st = state.copy()
-        np.dot(self.step_map, z, out=st[lin])  # observers, memory, residuals, xhat, discrete fhat
+        self.step_map.dot(z, st[lin])  # observers, memory, residuals, xhat, discrete fhat
         if self.mismatch is not None:
             self._mismatch_threshold(st, y, u)
-        alarmed, newly = self._latch_alarms(st, t)
+        norms = self._evaluate_residuals(st)
+        at = self._scan_at
+        v = st[self._scan].tolist()  # the nonlinear jobs' inputs and state, as plain floats (layout: scan)
+        alarmed, newly = self._latch_alarms(st, t, norms, v[at["alarm"]])
+        if newly:  # their windows restarted
+            v = st[self._scan].tolist()
+        have = v[at["have_prev"]]
         method = self.config.method
         if method == "residual":
             if newly:
                 self._restart_filters(st, z, newly)
-            self._discrete_fault(st, state)  # fhat, reported; gamma from the residual
+            self._discrete_fault(st, state, have)  # fhat, reported; gamma from the residual
             if alarmed:
                 self._residual_gamma(st, alarmed)
         elif method == "discrete":
-            have = self._discrete_fault(st, state)
+            self._discrete_fault(st, state, have)
             if alarmed and have:
-                p = self.system.p
-                ref = st[self._gamma_inputs].tolist()  # u_{k-1}, fhat_{k-1}
-                u_ref = ref[:p]  # the instrument: u_{k-2}, uncorrelated with the noise in fhat_{k-1}
-                self._estimate_gamma(st, ref[p:], u_ref, state[self._u_prev2].tolist() if have >= 2 else u_ref,
-                                     alarmed)
+                u_ref = v[at["u_ref"]]  # u_{k-1}, with fhat_{k-1}
+                # the instrument: u_{k-2}, uncorrelated with the noise in fhat_{k-1}
+                instrument = v[at["instrument"]] if have >= 2 else u_ref
+                self._estimate_gamma(st, v[at["fhat"]], u_ref, instrument, alarmed, v[at["window"]])
         else:
             fhat, u_ref = self._filtered_fault(st, y, u, ydot)
             st[self.layout.fhat] = fhat
             if alarmed:
                 u_ref = u_ref.tolist()
-                self._estimate_gamma(st, fhat.tolist(), u_ref, u_ref, alarmed)
-        st[self._k] += 1.0
+                self._estimate_gamma(st, fhat.tolist(), u_ref, u_ref, alarmed, v[at["window"]])
+        st[self._k] = v[at["k"]] + 1.0
         return st
 
     def _mismatch_threshold(self, st: np.ndarray, y: np.ndarray, u: np.ndarray) -> None:
@@ -595,27 +632,37 @@ class Diagnoser:
         """Threshold of each bank observer at the last step: the fixed one, plus the mismatch bound if stated."""
         return st[self.layout.threshold_now].copy() if self.mismatch is not None else self.threshold.copy()
 
-    def _latch_alarms(self, st: np.ndarray, t: float) -> tuple[list[int], list[int]]:
-        """Low-pass, norm, threshold, hold time; latch new alarms and restart their gamma windows.
+    def _evaluate_residuals(self, st: np.ndarray) -> list[float]:
+        """Low-pass on the residual vectors (``residual_tau``), then their norms: into ``norm_f`` and returned.
+
+        The norms on plain floats (``math.hypot`` of each vector): for a few
+        vectors of a few entries, faster than the numpy square, sum and root.
+        """
+        L, a, m = self.layout, self._alpha_r, self.system.m
+        rf = st[L.residuals]
+        if a:
+            res, rf = rf, st[L.r_f]
+            rf *= a
+            rf += (1.0 - a) * res
+        r, norms = rf.tolist(), []
+        for i in range(0, len(r), m):  # a loop, not a comprehension: no function frame of its own (3.11)
+            norms.append(hypot(*r[i:i + m]))
+        st[L.norm_f] = norms
+        return norms
+
+    def _latch_alarms(self, st: np.ndarray, t: float, norms: list[float], alarm: list[float]
+                      ) -> tuple[list[int], list[int]]:
+        """Threshold and hold time on the evaluated ``norms``; latch new alarms and restart their gamma windows.
 
         Each observer latches on its own (``t_alarm[i]``), and actuator i's
         gamma window restarts at its own alarm, so that a second fault after a
         first one is estimated from its own onset.  The per-actuator tests run on
-        plain floats: for a handful of actuators that is several times faster than
-        tiny-array numpy calls.  Returns the (0-based) alarmed actuators and those
-        among them whose alarm latched at this sample.
+        plain floats (``norms``, ``alarm``: the step's): for a handful
+        of actuators that is several times faster than tiny-array numpy calls.
+        Returns the (0-based) alarmed actuators and those among them whose alarm
+        latched at this sample.
         """
-        L, a = self.layout, self._alpha_r
-        rf = st[L.residuals]
-        if a:  # low-pass on the residual vectors, then their norms
-            res, rf = rf, st[L.r_f]
-            rf *= a
-            rf += (1.0 - a) * res
-        nf, sq = st[L.norm_f], self._squares
-        np.multiply(rf, rf, out=sq)
-        np.dot(self._block_sum, sq, out=nf)
-        np.sqrt(nf, out=nf)
-        norms, alarm = nf.tolist(), st[L.alarm].tolist()
+        L = self.layout
         thresholds = self._thresholds if self.mismatch is None else st[L.threshold_now].tolist()
         hold = self._hold_steps
         if hold:  # the norm must stay above for more than `hold` samples: count them
@@ -712,18 +759,16 @@ class Diagnoser:
         for i in alarmed:  # reported for isolated actuators only
             st[L.gamma_hat.start + i] = gamma[i]
 
-    def _discrete_fault(self, st: np.ndarray, state: np.ndarray) -> float:
+    def _discrete_fault(self, st: np.ndarray, state: np.ndarray, have: float) -> None:
         """Eq. (22) on the ZOH model: the step map's ``fhat`` rows, valid from the second sample.
 
-        Returns the number of previous samples (0, 1, 2 = two or more): with none
-        yet, ``fhat`` keeps its previous value.
+        ``have``: the number of previous samples before this step (0, 1, 2 = two or
+        more), counted here; with none yet, ``fhat`` keeps its previous value.
         """
-        have = state[self._have_prev]
         if have < 2.0:
             st[self._have_prev] = have + 1.0
             if not have:  # no previous sample yet: keep the estimate
                 st[self._fhat] = state[self._fhat]
-        return have
 
     def _filtered_fault(self, st, y, u, ydot):
         """Continuous eq. (22): measured ``ydot`` ('ydot') or its derivative-free filtered form."""
@@ -750,7 +795,7 @@ class Diagnoser:
         return fhat, u_ref
 
     def _estimate_gamma(self, st: np.ndarray, fhat: list[float], u_ref: list[float], instrument: list[float],
-                        actuators: list[int]) -> None:
+                        actuators: list[int], window: list[float] | None = None) -> None:
         """Eq. (24) corrected: ``gamma = -S(f z) / S(u z)`` over an exponential window (plain floats).
 
         Its standard error by batch means (``gamma_std``): the window's sums
@@ -767,14 +812,16 @@ class Diagnoser:
         Only ``actuators`` (0-based; the step passes the alarmed ones, whose
         ``gamma_hat = gamma`` it reports) are updated: an actuator's window
         restarts at its own alarm (:meth:`_latch_alarms`), so its sums before
-        that could never reach a reported value.
+        that could never reach a reported value.  ``window``: the values of ``S_fu``
+        ... ``gamma_hat`` before the update (actuator i's every p-th from [i]) as the
+        step has them at hand; None reads them from ``st``.
         """
-        c, ag = self.config, self._alpha_g
-        u2, gamma_max, n_batch = c.u_min ** 2, c.gamma_max, self._batch
-        lam1, lam2 = self._lam1, self._lam2
+        if window is None:
+            window = st[self._scan].tolist()[self._scan_at["window"]]
+        ag, u2, gamma_max, n_batch, lam1, lam2 = self._window_constants
+        p = len(self._window_cols)
         for i in actuators:
-            window = self._window_cols[i]  # actuator i's values of S_fu ... gamma_hat, in layout order
-            s_fz, s_uz, weight, bf, bu, bk, gamma, _ = st[window].tolist()  # weight: the window's total
+            s_fz, s_uz, weight, bf, bu, bk, gamma, _ = window[i::p]  # weight: the window's total
             weight = ag * weight + 1.0
             fz, uz = fhat[i] * instrument[i], u_ref[i] * instrument[i]
             s_fz = ag * s_fz + fz
@@ -802,7 +849,7 @@ class Diagnoser:
                 var = max(v0 + 2.0 * (waa + gamma * wac + gamma * gamma * wcc), VAR_FLOOR * v0, 0.0)
                 std = sqrt(var) / s_uz if bn >= MIN_BATCHES and s_uz > weight * u2 else GAMMA_STD_UNKNOWN
                 st[batch] = vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, std
-            st[window] = s_fz, s_uz, weight, bf, bu, bk, gamma, gamma  # gamma_hat = gamma: reported
+            st[self._window_cols[i]] = s_fz, s_uz, weight, bf, bu, bk, gamma, gamma  # gamma_hat = gamma: reported
 
     def outputs(self, st: np.ndarray) -> DiagnosisOutputs:
         """Outputs of a state after a step (residuals, alarms and ``xhat`` are those of t_k)."""

@@ -457,6 +457,9 @@ class FtcSlave(Fmi2Slave):
                 setattr(cls, name, _log_exceptions(fn, mark_stale=name == "do_step"))
         # the slave's own do_step, for _ftcfmu_step (which logs and refreshes itself)
         cls._ftcfmu_do_step = getattr(cls.do_step, "__wrapped__", cls.do_step)
+        # and its refresh after a step: refresh_outputs unless the slave has a cheaper one (no extra call)
+        cls._ftcfmu_after_step = (cls.refresh_outputs if cls.refresh_after_step is FtcSlave.refresh_after_step
+                                  else cls.refresh_after_step)
 
     # -- I/O buffer ----------------------------------------------------------
     def bind_buffer(self) -> None:
@@ -492,6 +495,14 @@ class FtcSlave(Fmi2Slave):
 
     def refresh_outputs(self) -> None:
         """Recompute the outputs that depend on the current inputs (override; default none)."""
+
+    def refresh_after_step(self) -> None:
+        """:meth:`refresh_outputs` right after a successful step, the inputs still those of the step.
+
+        Override when the step leaves what that needs at hand (the default is
+        :meth:`refresh_outputs`; :meth:`_ftcfmu_step` calls it).  The same values.
+        """
+        self.refresh_outputs()
 
     def get_real(self, vrs: list[int]) -> list[float]:
         if self._buf is None:
@@ -562,7 +573,7 @@ class FtcSlave(Fmi2Slave):
             _log_exception(self, "do_step", exc)
             raise
         if ok:  # same inputs as the read that follows, unless inputs are set first
-            self.refresh_outputs()
+            self._ftcfmu_after_step()
             self._flags[0] = 0
         else:
             self._flags[0] = self.STALE_ALL

@@ -176,6 +176,10 @@ class UioBank(FtcSlave):
         if self.diag is not None:
             self.diag.instant(self.dstate, self.y, out=self._instant_out)
 
+    def refresh_after_step(self) -> None:
+        """The same, right after a step: the diagnoser state holds the step's ``y`` (no copy of it)."""
+        self.diag.instant(self.dstate, None, out=self._instant_out)
+
     def _segment(self, names: list[str]) -> np.ndarray:
         """The I/O buffer's view of the variables ``names``, which must be declared back to back in this order."""
         by_name = {v.name: vr for vr, v in self.vars.items()}
@@ -204,6 +208,7 @@ class UioBank(FtcSlave):
         self._step_out, self._step_index = self._segment(names), np.array(index, dtype=np.intp)
         self._times_out = self._segment(["detection_time"] + [f"alarm_time[{i + 1}]" for i in range(s.p)])
         self._not_yet = np.zeros(self._times_out.size, dtype=bool)  # scratch: which times are nan
+        self._minus_one = np.full(self._times_out.size, -1.0)  # an array operand: half fmax's cost of a scalar
         # every latched time is >= the start time: from -1 on, max(t, -1) = t, one call maps nan to -1
         self._times_fmax = self._start_time >= -1.0
 
@@ -258,7 +263,7 @@ class UioBank(FtcSlave):
         self._step_out[:] = st[self._step_index]  # r_norm ... gamma_std in one gather
         times = self._times_out  # nan (no alarm yet): -1
         if self._times_fmax:
-            np.fmax(times, -1.0, out=times)  # fmax ignores nan
+            np.fmax(times, self._minus_one, out=times)  # fmax ignores nan
         else:
-            np.copyto(times, -1.0, where=np.isnan(times, out=self._not_yet))
+            np.copyto(times, self._minus_one, where=np.isnan(times, out=self._not_yet))
         return True  # the outputs are marked stale by whoever called the step (FtcSlave)
