@@ -30,7 +30,7 @@ from ftcfmu.components.diagnosis import GAMMA_STD_UNKNOWN, ESTIMATOR_CODES, SAMP
 from ftcfmu.components.lti import LTISystem, ModelError
 from ftcfmu.components.robust import uncertainty_bounds
 from ftcfmu.components.uio import UIOExistenceError, default_poles
-from ftcfmu.fmus.fmi_support import FtcSlave, integer, real, real_element, real_matrix, real_vector
+from ftcfmu.fmus.fmi_support import FmuStateError, FtcSlave, integer, real, real_element, real_matrix, real_vector
 
 _VTOL = paper.vtol_system()
 N, P, M, L = _VTOL.n, _VTOL.p, _VTOL.m, _VTOL.l
@@ -254,6 +254,16 @@ class UioBank(FtcSlave):
         self.dstate = self.diag.initial_state()
         self._bind_outputs()
         self._stale = True
+
+    def _set_fmu_state(self, state: dict) -> None:
+        """Refuse a diagnoser state of another layout (another estimator or release) before restoring anything."""
+        if self.diag is not None:
+            d = state.get("attrs", {}).get("dstate")
+            size = None if d is None else np.size(d)
+            if size != self.diag.state_size:
+                raise FmuStateError(f"FMU state does not fit UioBank: diagnoser state of {size} values, expected "
+                                    f"{self.diag.state_size} (saved with another estimator or by another release)")
+        super()._set_fmu_state(state)
 
     # ------------------------------------------------------------------ stepping
     def do_step(self, current_time: float, step_size: float) -> bool:

@@ -8,6 +8,7 @@ trips.
 """
 from __future__ import annotations
 
+import ctypes
 import json
 import subprocess
 import sys
@@ -382,6 +383,55 @@ def test_fmu_state_roundtrip_bit_identical(unzipped, loop, name):
         s.terminate()
     finally:
         s.freeInstance()
+
+
+def test_bank_refuses_a_state_of_another_layout(unzipped, loop):
+    """A bank state saved with another estimator (another diagnoser layout) is refused at fmi2SetFMUstate
+    with both sizes named, and the instance goes on exactly as if it had not been offered."""
+    from ftcfmu.orchestration.fmi import FmiCallError, Instance
+
+    md = read_model_description(unzipped["UioBank"])
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    ins, outs = [vr[n] for n in Y + U], [vr[n] for n in BANK_OUT]
+
+    def open_(name, estimator):
+        inst = Instance(name, md.guid, md.coSimulation.modelIdentifier, Path(unzipped["UioBank"]))
+        inst.instantiate(logging_on=True)
+        inst.setup_experiment(0.0, 7.0)
+        inst.enter_initialization_mode()
+        inst.set("Integer", [vr["estimator"]], [estimator])
+        inst.exit_initialization_mode()
+        return inst
+
+    def run(inst, k0, k1):
+        f, out = inst.functions(), []  # do_step takes ctypes objects (HOT_ARGS)
+        c, h, flag = ctypes.c_void_p(f.component), ctypes.c_double(H), ctypes.c_int(1)
+        for k in range(k0, k1):
+            inst.set_reals(ins, np.concatenate([loop.y[k], loop.u[k]]).tolist())
+            inst.check("fmi2DoStep", f.do_step(c, ctypes.c_double(k * H), h, flag))
+            out.append(inst.get_reals(outs))
+        return np.array(out)
+
+    donor, taker = open_("donor", 3), open_("taker", 0)  # 3 = residual: a longer diagnoser state
+    try:
+        run(donor, 0, 5)
+        foreign = donor.get_state()
+        run(taker, 0, 2005)
+        own = taker.get_state()
+        first = run(taker, 2005, 2015)
+        taker.set_state(own)
+        with pytest.raises(FmiCallError):
+            taker.set_state(foreign)
+        sizes = Diagnoser(vtol_system(), DiagnoserConfig(method="residual")).state_size, \
+            Diagnoser(vtol_system(), DiagnoserConfig()).state_size
+        assert any(f"diagnoser state of {sizes[0]} values, expected {sizes[1]}" in m for m in taker.messages), \
+            list(taker.messages)
+        assert np.array_equal(run(taker, 2005, 2015), first)
+        taker.free_state(own)
+        donor.free_state(foreign)
+    finally:
+        for x in (taker, donor):
+            x.free()
 
 
 # --------------------------------------------------------------------------- failures (own processes)
