@@ -160,14 +160,18 @@ def _spd_solve(J: list[float], d: int, b: list[float], prior: float):
 
 
 class _WindowConstants(NamedTuple):
-    """What the gamma window's update reads at every sample (:meth:`Diagnoser._estimate_gamma`), unpacked at once."""
+    """What the gamma window's update reads at every sample (:meth:`Diagnoser._estimate_gamma`).
+
+    Unpacked at once there, into locals of the fields' names: one tuple unpack
+    costs less than six attribute reads on the hot path.
+    """
 
     forget: float  # the window's discount per sample
     u2: float  # u_min ** 2: the guard on the window mean of u z
     gamma_max: float
     batch: int  # samples per batch (batch means)
     lam1: float  # weight of a batch one batch older
-    lam2: float  # its square
+    lam2: float  # weight^2 of a batch one batch older
 
 
 @dataclass(frozen=True)
@@ -300,11 +304,11 @@ class Diagnoser:
         self._alpha_r = np.exp(-c.h / c.residual_tau) if c.residual_tau > 0 else 0.0
         self._alpha_g = np.exp(-c.h / c.tau_gamma) if c.tau_gamma > 0 else 0.0
         self._hold_steps = int(np.ceil(c.hold_time / c.h - 1e-9))
-        self._batch = max(1, int(round(c.gamma_batch / c.h)))
-        self._lam1 = self._alpha_g ** self._batch  # weight of a batch one batch older
-        self._lam2 = self._alpha_g ** (2 * self._batch)  # weight^2 of a batch one batch older
-        self._window_constants = _WindowConstants(self._alpha_g, c.u_min ** 2, c.gamma_max, self._batch,
-                                                  self._lam1, self._lam2)
+        batch = max(1, int(round(c.gamma_batch / c.h)))
+        # Python floats: numpy scalars would turn every float operation of the recursion into a numpy call
+        self._window_constants = _WindowConstants(
+            forget=float(self._alpha_g), u2=float(c.u_min ** 2), gamma_max=float(c.gamma_max), batch=batch,
+            lam1=float(self._alpha_g ** batch), lam2=float(self._alpha_g ** (2 * batch)))
         if c.method in ("filtered", "ydot"):
             # continuous eq. (22) on the continuous design; observer run with y held
             self.full_c = design_full_uio(s, c.full_poles, dt=0.0)
@@ -410,13 +414,14 @@ class Diagnoser:
         # ... and what a restart at actuator i's alarm sets them to: all 0, gamma_std unknown
         self._window_restart = (0.0,) * len(range(window.start, window.stop, p))
         self._batch_restart = (0.0,) * (len(range(batch.start, batch.stop, p)) - 1) + (GAMMA_STD_UNKNOWN,)
-        # the scan (one tolist per step) and where each of its parts sits in that list
+        # the scan (read as floats once per step, again when an alarm latches) and where each of
+        # its parts sits in that list, by part name ("window": S_fu .. gamma_hat)
         L = self.layout
-        self._scan = L.span("u_prev2", "k")
-        at = lambda part: slice(part.start - self._scan.start, part.stop - self._scan.start)
-        self._scan_at = {"u_ref": at(L.u_prev2), "fhat": at(L.fhat), "instrument": at(L.u_prev3),
-                         "alarm": at(L.alarm), "window": at(window),
-                         "have_prev": L.have_prev - self._scan.start, "k": L.k - self._scan.start}
+        scan = self._scan = L.span("u_prev2", "k")
+        self._scan_at = {name: slice(part.start - scan.start, part.stop - scan.start)
+                         for name, part in (("u_prev2", L.u_prev2), ("fhat", L.fhat), ("u_prev3", L.u_prev3),
+                                            ("alarm", L.alarm), ("window", window))}
+        self._scan_at.update(have_prev=L.have_prev - scan.start, k=L.k - scan.start)
         if self.mismatch is not None:  # [|x_{k-1}|; |u_{k-1}|], adjacent: one product per step
             self._rb_xu = self.layout.span("rb_x", "rb_u")
         self.state_size = self.layout.size
@@ -425,11 +430,12 @@ class Diagnoser:
         """Stack every linear map of a step into one matrix over ``z = [state[linear], y, u]``.
 
         ``step_map`` gives the state's linear part (named by the layout from
-        ``w_bank`` to ``fhat``) after the step: the observers at k + 1 (eq. 19),
-        the previous-sample memory, the bank residuals and ``xhat`` (eq. 21) at
-        t_k and the discrete fault estimate of eq. (22) ``vhat_{k-1}[l:] -
-        u_{k-1}``.  ``instant_map`` holds the rows of the feedthrough outputs
-        (residuals, then ``xhat``) over ``[w_bank, w_full, y]``.
+        ``w_bank`` to ``u_prev3``) after the step: the observers at k + 1 (eq. 19),
+        the step's measurement (``y_held``), the previous-sample memory, the bank
+        residuals and ``xhat`` (eq. 21) at t_k, the 'residual' estimator's filters,
+        the inputs ``u_k, u_{k-1}, u_{k-2}`` and the discrete fault estimate of eq.
+        (22) ``vhat_{k-1}[l:] - u_{k-1}``.  ``instant_map`` holds the rows of the
+        feedthrough outputs (residuals, then ``xhat``) over ``[w_bank, w_full, y]``.
         """
         s, full, L = self.system, self.full, self.layout
         m, p, l, r = s.m, s.p, s.l, full.order
@@ -592,9 +598,9 @@ class Diagnoser:
         elif method == "discrete":
             self._discrete_fault(st, state, have)
             if alarmed and have:
-                u_ref = v[at["u_ref"]]  # u_{k-1}, with fhat_{k-1}
+                u_ref = v[at["u_prev2"]]  # u_{k-1}, with fhat_{k-1}
                 # the instrument: u_{k-2}, uncorrelated with the noise in fhat_{k-1}
-                instrument = v[at["instrument"]] if have >= 2 else u_ref
+                instrument = v[at["u_prev3"]] if have >= 2 else u_ref
                 self._estimate_gamma(st, v[at["fhat"]], u_ref, instrument, alarmed, v[at["window"]])
         else:
             fhat, u_ref = self._filtered_fault(st, y, u, ydot)
@@ -795,7 +801,7 @@ class Diagnoser:
         return fhat, u_ref
 
     def _estimate_gamma(self, st: np.ndarray, fhat: list[float], u_ref: list[float], instrument: list[float],
-                        actuators: list[int], window: list[float] | None = None) -> None:
+                        actuators: list[int], window: list[float]) -> None:
         """Eq. (24) corrected: ``gamma = -S(f z) / S(u z)`` over an exponential window (plain floats).
 
         Its standard error by batch means (``gamma_std``): the window's sums
@@ -813,28 +819,26 @@ class Diagnoser:
         ``gamma_hat = gamma`` it reports) are updated: an actuator's window
         restarts at its own alarm (:meth:`_latch_alarms`), so its sums before
         that could never reach a reported value.  ``window``: the values of ``S_fu``
-        ... ``gamma_hat`` before the update (actuator i's every p-th from [i]) as the
-        step has them at hand; None reads them from ``st``.
+        ... ``gamma_hat`` before the update (actuator i's every p-th from [i]), as
+        the step has them at hand (its scan).
         """
-        if window is None:
-            window = st[self._scan].tolist()[self._scan_at["window"]]
-        ag, u2, gamma_max, n_batch, lam1, lam2 = self._window_constants
+        forget, u2, gamma_max, batch, lam1, lam2 = self._window_constants
         p = len(self._window_cols)
         for i in actuators:
             s_fz, s_uz, weight, bf, bu, bk, gamma, _ = window[i::p]  # weight: the window's total
-            weight = ag * weight + 1.0
+            weight = forget * weight + 1.0
             fz, uz = fhat[i] * instrument[i], u_ref[i] * instrument[i]
-            s_fz = ag * s_fz + fz
-            s_uz = ag * s_uz + uz
+            s_fz = forget * s_fz + fz
+            s_uz = forget * s_uz + uz
             if s_uz > weight * u2:  # guard: mean of u z over the window above u_min^2
                 ratio = -s_fz / s_uz  # clipped to [0, gamma_max] (as min(max()), without their calls' cost)
                 gamma = 0.0 if ratio < 0.0 else gamma_max if ratio > gamma_max else ratio
             bf += fz
             bu += uz
             bk += 1.0
-            if bk >= n_batch:  # a batch is complete: into the discounted sums
-                batch = self._batch_cols[i]  # V_aa ... gamma_std
-                vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, std = st[batch].tolist()
+            if bk >= batch:  # a batch is complete: into the discounted sums
+                cols = self._batch_cols[i]  # V_aa ... gamma_std
+                vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, std = st[cols].tolist()
                 vaa = lam2 * vaa + bf * bf
                 vac = lam2 * vac + bf * bu
                 vcc = lam2 * vcc + bu * bu
@@ -848,7 +852,7 @@ class Diagnoser:
                 # floor: a sampling-noise-negative lag term must not claim certainty
                 var = max(v0 + 2.0 * (waa + gamma * wac + gamma * gamma * wcc), VAR_FLOOR * v0, 0.0)
                 std = sqrt(var) / s_uz if bn >= MIN_BATCHES and s_uz > weight * u2 else GAMMA_STD_UNKNOWN
-                st[batch] = vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, std
+                st[cols] = vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, std
             st[self._window_cols[i]] = s_fz, s_uz, weight, bf, bu, bk, gamma, gamma  # gamma_hat = gamma: reported
 
     def outputs(self, st: np.ndarray) -> DiagnosisOutputs:

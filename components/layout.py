@@ -26,6 +26,8 @@ class Layout:
     >>> lay = Layout([("w", 2), ("k", None)])
     >>> lay.w, lay.k, lay.size
     (slice(0, 2, None), 2, 3)
+    >>> lay.signature
+    'w:2 k:-'
     """
 
     def __init__(self, parts: Sequence[tuple[str, int | None]]):
@@ -43,6 +45,12 @@ class Layout:
             names.append(name)
         self.names = tuple(names)
         self.size = i
+
+    @property
+    def signature(self) -> str:
+        """The parts' names and sizes in storage order (``"w:2 k:-"``; ``-`` a scalar): equal for equal layouts."""
+        return " ".join(f"{name}:{'-' if isinstance(at, int) else at.stop - at.start}"
+                        for name, at in ((n, getattr(self, n)) for n in self.names))
 
     def span(self, first: str, last: str) -> slice:
         """The slice from part ``first`` to part ``last`` inclusive (consecutive parts)."""

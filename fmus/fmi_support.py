@@ -412,7 +412,8 @@ class FtcSlave(Fmi2Slave):
     one Python getter per variable.  Slaves must therefore update those arrays
     in place (``self.y[:] = ...``), never rebind them.  Outputs computed from
     the inputs (direct feedthrough) are refreshed by :meth:`refresh_outputs`
-    before a read that follows a write or a step.
+    before a read that follows a write (or a step, on pythonfmu's protocol), and
+    by :meth:`refresh_after_step` within a step on ftcfmu's wrapper (:meth:`_ftcfmu_step`).
 
     *State.*  Subclasses list hidden (unregistered) attributes in
     ``state_attributes``; those, the I/O buffer and every other variable make
@@ -457,9 +458,13 @@ class FtcSlave(Fmi2Slave):
                 setattr(cls, name, _log_exceptions(fn, mark_stale=name == "do_step"))
         # the slave's own do_step, for _ftcfmu_step (which logs and refreshes itself)
         cls._ftcfmu_do_step = getattr(cls.do_step, "__wrapped__", cls.do_step)
-        # and its refresh after a step: refresh_outputs unless the slave has a cheaper one (no extra call)
-        cls._ftcfmu_after_step = (cls.refresh_outputs if cls.refresh_after_step is FtcSlave.refresh_after_step
-                                  else cls.refresh_after_step)
+        # and its refresh after a step: refresh_after_step where a class overrides it at least as late
+        # as refresh_outputs, else refresh_outputs itself (the default, without the extra call).  By
+        # position in the MRO: issubclass on an ABC is not reliable while the class is being created
+        after, plain = (next(i for i, c in enumerate(cls.__mro__) if name in c.__dict__)
+                        for name in ("refresh_after_step", "refresh_outputs"))
+        cls._ftcfmu_after_step = (cls.refresh_after_step if after <= plain and cls.__mro__[after] is not FtcSlave
+                                  else cls.refresh_outputs)
 
     # -- I/O buffer ----------------------------------------------------------
     def bind_buffer(self) -> None:
@@ -499,8 +504,10 @@ class FtcSlave(Fmi2Slave):
     def refresh_after_step(self) -> None:
         """:meth:`refresh_outputs` right after a successful step, the inputs still those of the step.
 
-        Override when the step leaves what that needs at hand (the default is
-        :meth:`refresh_outputs`; :meth:`_ftcfmu_step` calls it).  The same values.
+        Override when the step leaves what that needs at hand; the same values.
+        :meth:`_ftcfmu_step` calls it where it is overridden at least as late in the
+        class hierarchy as :meth:`refresh_outputs` (a subclass that overrides only
+        :meth:`refresh_outputs` is refreshed by it), else :meth:`refresh_outputs`.
         """
         self.refresh_outputs()
 

@@ -47,7 +47,7 @@ class UioBank(FtcSlave):
     description = ("Fault diagnosis of the VTOL plant: bank of dedicated unknown input observers "
                    "(one per actuator), full UIO state estimate (eq. 21), fault estimate (eq. 22) "
                    "and loss-of-effectiveness estimate (eq. 24)")
-    state_attributes = ("dstate",)
+    state_attributes = ("dstate", "dstate_layout")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -84,6 +84,7 @@ class UioBank(FtcSlave):
         self.model_uncertainty_B = -1.0
         self.noise_bound = np.zeros(M)
         self.dstate = None
+        self.dstate_layout = ""  # the diagnoser state's Layout.signature ("": not designed yet)
         self.diag = None
         self._start_time = 0.0
 
@@ -252,17 +253,31 @@ class UioBank(FtcSlave):
         except ModelError as exc:
             raise self.config_error(f"observer design: {exc}") from None
         self.dstate = self.diag.initial_state()
+        self.dstate_layout = self.diag.layout.signature
         self._bind_outputs()
         self._stale = True
 
     def _set_fmu_state(self, state: dict) -> None:
-        """Refuse a diagnoser state of another layout (another estimator or release) before restoring anything."""
-        if self.diag is not None:
-            d = state.get("attrs", {}).get("dstate")
-            size = None if d is None else np.size(d)
-            if size != self.diag.state_size:
-                raise FmuStateError(f"FMU state does not fit UioBank: diagnoser state of {size} values, expected "
-                                    f"{self.diag.state_size} (saved with another estimator or by another release)")
+        """Refuse a state whose diagnoser state this instance cannot step, before restoring anything.
+
+        The diagnoser's layout (:attr:`Layout.signature`, saved with its state) must be
+        this instance's: another estimator or configuration, a state taken on the
+        other side of ``exitInitializationMode`` or one of a release without it is
+        refused with the reason.
+        """
+        attrs = state.get("attrs", {})
+        saved, now = attrs.get("dstate_layout"), self.dstate_layout
+        if saved != now:
+            if saved is None:
+                why = "it has no diagnoser layout (saved by an earlier release)"
+            elif not saved:
+                why = "it was taken before exitInitializationMode, this instance is initialized"
+            elif not now:
+                why = "it was taken after exitInitializationMode, this instance is not initialized yet"
+            else:
+                why = (f"its diagnoser state has another layout ({np.size(attrs.get('dstate'))} values, this "
+                       f"instance's {self.diag.state_size}): saved with another estimator or configuration")
+            raise FmuStateError(f"FMU state does not fit UioBank: {why}")
         super()._set_fmu_state(state)
 
     # ------------------------------------------------------------------ stepping

@@ -80,6 +80,25 @@ def _random_system():
     return LTISystem(A, B, C, D)
 
 
+@pytest.mark.parametrize("method", ["discrete", "filtered", "residual"])
+def test_feedthrough_with_the_held_measurement(vtol_runs, method):
+    """After a step the state holds the step's measurement: instant(state, None) (an FMU's outputs
+    after doStep) is instant(state, y) with that y, the same bits, through the fault and its
+    estimation (the measurement of the paper run of actuator 2's fault, noise added for 'residual')."""
+    run = vtol_runs[1]
+    rng = np.random.default_rng(0)
+    y_all = run.y + (1e-4 * rng.standard_normal(run.y.shape) if method == "residual" else 0.0)
+    diag = Diagnoser(vtol_system(), DiagnoserConfig(h=H, method=method,
+                                                    noise_std=1e-4 if method == "residual" else 0.0))
+    st = diag.initial_state()
+    for k in range(int(round((FAULT_T + 0.1) / H))):
+        st = diag.step(st, k * H, y_all[k], run.u[k])
+        held = diag.instant(st, None)
+        assert np.array_equal(held, diag.instant(st, y_all[k])), k
+        assert np.array_equal(diag.instant(st, y_all[k]), diag.instant(st, y_all[k].copy(), out=np.empty_like(held)))
+    assert diag.outputs(st).alarms[1] == 1  # the fault was in the run
+
+
 def test_random_system_order1_refused():
     """m = 3 outputs: order 1 makes each bank observer decouple q = 2 l + p - 1 = 3 = m
     unknown inputs, leaving no output injection; A~1 then has an unstable mode."""

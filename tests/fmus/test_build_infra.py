@@ -303,6 +303,37 @@ def test_step_protocols_leave_the_stale_flag_as_the_wrapper_reads_it():
     assert not c._ftcfmu_step(0.0, -0.1) and c._flags[0] == FtcSlave.STALE_ALL and c.refreshes == 1
 
 
+def test_wrapper_step_refreshes_with_the_latest_override():
+    """_ftcfmu_step refreshes with refresh_after_step where a class overrides it at least as late as
+    refresh_outputs: a subclass that overrides only refresh_outputs is refreshed by its own method."""
+    from ftcfmu.fmus.fmi_support import FtcSlave
+
+    class Held(FtcSlave):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.calls = []
+
+        def refresh_outputs(self):
+            self.calls.append("outputs")
+
+        def refresh_after_step(self):
+            self.calls.append("after_step")
+
+        def do_step(self, current_time, step_size):
+            return True
+
+    class Same(Held):
+        pass
+
+    class Own(Held):
+        def refresh_outputs(self):
+            self.calls.append("own outputs")
+
+    for cls, expected in ((Held, "after_step"), (Same, "after_step"), (Own, "own outputs")):
+        c = cls(instance_name="c")
+        assert c._ftcfmu_step(0.0, 0.1) and c.calls == [expected], cls.__name__
+
+
 def test_is_stale_and_build_all(tmp_path):
     toy = tmp_path / "toy"
     shutil.copytree(TOY_DIR, toy, ignore=shutil.ignore_patterns("__pycache__"))

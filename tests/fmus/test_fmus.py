@@ -385,9 +385,28 @@ def test_fmu_state_roundtrip_bit_identical(unzipped, loop, name):
         s.freeInstance()
 
 
+def test_bank_outputs_after_a_step_are_those_of_its_inputs(unzipped, loop):
+    """The bank's feedthrough outputs read right after fmi2DoStep (from the measurement the step
+    holds) equal those read after the same inputs are set again (recomputed from the input buffer),
+    bit for bit, before and after the fault."""
+    s, vr = slave(unzipped["UioBank"])
+    try:
+        for k in range(2040):  # the fault at 2 s
+            setr(s, vr, Y + U, np.concatenate([loop.y[k], loop.u[k]]))
+            step(s, k)
+            after_step = getr(s, vr, BANK_OUT)
+            setr(s, vr, Y + U, np.concatenate([loop.y[k], loop.u[k]]))
+            assert np.array_equal(getr(s, vr, BANK_OUT), after_step), k
+        assert getr(s, vr, ["alarm[2]", "alarm[1]"]).tolist() == [1.0, 0.0]
+        s.terminate()
+    finally:
+        s.freeInstance()
+
+
 def test_bank_refuses_a_state_of_another_layout(unzipped, loop):
-    """A bank state saved with another estimator (another diagnoser layout) is refused at fmi2SetFMUstate
-    with both sizes named, and the instance goes on exactly as if it had not been offered."""
+    """A bank state saved with another estimator (another diagnoser layout), or taken before
+    exitInitializationMode, is refused at fmi2SetFMUstate with the reason, and the instance goes on
+    exactly as if it had not been offered."""
     from ftcfmu.orchestration.fmi import FmiCallError, Instance
 
     md = read_model_description(unzipped["UioBank"])
@@ -400,8 +419,9 @@ def test_bank_refuses_a_state_of_another_layout(unzipped, loop):
         inst.setup_experiment(0.0, 7.0)
         inst.enter_initialization_mode()
         inst.set("Integer", [vr["estimator"]], [estimator])
+        before = inst.get_state()
         inst.exit_initialization_mode()
-        return inst
+        return inst, before
 
     def run(inst, k0, k1):
         f, out = inst.functions(), []  # do_step takes ctypes objects (HOT_ARGS)
@@ -412,7 +432,7 @@ def test_bank_refuses_a_state_of_another_layout(unzipped, loop):
             out.append(inst.get_reals(outs))
         return np.array(out)
 
-    donor, taker = open_("donor", 3), open_("taker", 0)  # 3 = residual: a longer diagnoser state
+    (donor, d0), (taker, before) = open_("donor", 3), open_("taker", 0)  # 3 = residual: a longer state
     try:
         run(donor, 0, 5)
         foreign = donor.get_state()
@@ -420,15 +440,16 @@ def test_bank_refuses_a_state_of_another_layout(unzipped, loop):
         own = taker.get_state()
         first = run(taker, 2005, 2015)
         taker.set_state(own)
-        with pytest.raises(FmiCallError):
-            taker.set_state(foreign)
-        sizes = Diagnoser(vtol_system(), DiagnoserConfig(method="residual")).state_size, \
-            Diagnoser(vtol_system(), DiagnoserConfig()).state_size
-        assert any(f"diagnoser state of {sizes[0]} values, expected {sizes[1]}" in m for m in taker.messages), \
-            list(taker.messages)
+        sizes = [Diagnoser(vtol_system(), DiagnoserConfig(method=m)).state_size for m in ("residual", "discrete")]
+        for state, why in ((foreign, f"another layout ({sizes[0]} values, this instance's {sizes[1]})"),
+                           (before, "taken before exitInitializationMode")):
+            with pytest.raises(FmiCallError):
+                taker.set_state(state)
+            assert any(why in m for m in taker.messages), list(taker.messages)
         assert np.array_equal(run(taker, 2005, 2015), first)
-        taker.free_state(own)
-        donor.free_state(foreign)
+        for inst, states in ((taker, (own, before)), (donor, (foreign, d0))):
+            for st in states:
+                inst.free_state(st)
     finally:
         for x in (taker, donor):
             x.free()
