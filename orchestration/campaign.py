@@ -16,6 +16,8 @@ from pathlib import Path
 from typing import Sequence
 
 from .campaign_spec import CampaignSpecError, builtin_spec, load_spec
+from .errors import CliError
+from .paths import usable_dir, writable_dir
 
 __all__ = ["add_arguments", "main"]
 
@@ -43,11 +45,12 @@ def run(args: argparse.Namespace) -> int:
         if args.workers is not None and args.workers < 1:
             raise CampaignSpecError(f"--workers {args.workers} must be >= 1")
         fmu_dir = Path(args.fmu_dir)
+        usable_dir(fmu_dir, "--fmu-dir")  # both before any build or run
+        out = writable_dir(Path(args.out), "--out")
         ensure_fmus(fmu_dir)
-        out = Path(args.out)
         summary = run_campaign(spec, out, fmu_dir, workers=args.workers, dask=args.dask,
                                resume=args.resume, quiet=args.quiet)
-    except CampaignSpecError as e:
+    except (CampaignSpecError, CliError) as e:
         print(f"ftcfmu campaign: error: {e}", file=sys.stderr)
         return 2
     if not args.no_figures:

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tempfile
 import warnings
 from pathlib import Path
 from typing import Sequence
@@ -28,14 +27,12 @@ from typing import Sequence
 from ftcfmu.components.diagnosis import DiagnoserConfig
 
 from . import formats
+from .errors import CliError
+from .paths import usable_dir, writable_dir, writable_file
 from .scenario import NOISY_DEFAULTS, THRESHOLD_MODES, Scenario, ScenarioError, VARIANTS
 from .system import ALGORITHMS, System, SystemFileError
 
 __all__ = ["main", "CliError"]
-
-class CliError(Exception):
-    """A bad option or output path (one line, exit status 2)."""
-
 
 class _OneLineParser(argparse.ArgumentParser):
     """Argument errors as one line (``ftcfmu run: error: ...``) and exit status 2."""
@@ -167,42 +164,6 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
                     **{k: opt(k) for k in fields})
 
 
-# ------------------------------------------------------------------ paths
-def _writable_dir(path: Path, option: str) -> Path:
-    """Create ``path`` (and parents) and make sure a file can be written in it."""
-    if path.exists() and not path.is_dir():
-        raise CliError(f"{option} {path}: exists and is not a directory")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=path):
-            pass
-    except FileExistsError:
-        raise CliError(f"{option} {path}: a part of the path is a file") from None
-    except NotADirectoryError:
-        raise CliError(f"{option} {path}: a part of the path is a file, not a directory") from None
-    except OSError as e:
-        raise CliError(f"{option} {path}: cannot write there ({e.strerror or e})") from None
-    return path
-
-
-def _usable_dir(path: Path, option: str) -> None:
-    """``path`` is a directory or can become one: no part of it is a file (nothing is created)."""
-    if path.exists() and not path.is_dir():
-        raise CliError(f"{option} {path}: exists and is not a directory")
-    for parent in path.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise CliError(f"{option} {path}: a part of the path is a file, not a directory")
-            break
-
-
-def _writable_file(path: Path, option: str) -> Path:
-    if path.is_dir():
-        raise CliError(f"{option} {path}: is a directory (give a file name)")
-    _writable_dir(path.parent, option)
-    return path
-
-
 def _load(args: argparse.Namespace, **overrides) -> System:
     if args.system is None:
         from .scenario import default_system
@@ -221,7 +182,7 @@ def _run(args: argparse.Namespace) -> int:
     from .progress import RunProgress
 
     system = _load(args, step=args.step, stop=args.stop, algorithm=args.algorithm)
-    out = _writable_dir(Path(args.out), "--out")
+    out = writable_dir(Path(args.out), "--out")
     res = run(system, out_dir=out, keep_rows=False,  # rows streamed to the CSV, memory bounded
               progress=RunProgress(quiet=args.quiet, label=system.name))
     print(f"{system.experiment.n_steps + 1} rows, {len(res.dtype.names) - 1} variables -> {out / 'results.csv'}")
@@ -240,8 +201,8 @@ def _run_case_study(args: argparse.Namespace) -> int:
 
     version = args.fmi_version or "2"
     fmu_dir = Path(args.fmu_dir or ("fmus" if version == "2" else "fmus/fmi3"))
-    _usable_dir(fmu_dir, "--fmu-dir")  # the FMUs are built there when stale (created then, not now)
-    out = _writable_dir(Path(args.out), "--out")
+    usable_dir(fmu_dir, "--fmu-dir")  # the FMUs are built there when stale (created then, not now)
+    out = writable_dir(Path(args.out), "--out")
     summary = run_case_study(sc, out, fmu_dir, fmi_version=version, progress=RunProgress(quiet=args.quiet))
     print(format_table(summary))
     print(f"\nresults in {out}/: {', '.join(v + '.csv' for v in VARIANTS)}, fig3..fig8 PNG, summary.json")
@@ -254,18 +215,18 @@ def _main(argv: Sequence[str] | None) -> int:
         return _run(args)
     if args.command == "build":
         from ftcfmu.fmus.build import build_all
-        out = _writable_dir(Path(args.out), "--out") if args.out is not None else None
+        out = writable_dir(Path(args.out), "--out") if args.out is not None else None
         result = build_all(out, fmi_version=args.fmi_version)
         if result is not None:
             print(result)
     elif args.command == "export-ssp":
         from .ssp import export_ssp
         system = _load(args)
-        print(export_ssp(system, _writable_file(Path(args.out), "--out")))
+        print(export_ssp(system, writable_file(Path(args.out), "--out")))
     elif args.command == "export-container":
         from .container import export_container
         system = _load(args)
-        print(export_container(system, _writable_file(Path(args.out), "--out"), algorithm=args.algorithm))
+        print(export_container(system, writable_file(Path(args.out), "--out"), algorithm=args.algorithm))
     elif args.command == "campaign":
         from .campaign import run as run_campaign
         return run_campaign(args)

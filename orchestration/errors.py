@@ -1,15 +1,15 @@
 """The orchestration layer's user-error types (the lowest module: imports nothing of ours).
 
 :class:`SystemFileError` is the one exception type for every bad input the
-loader, the checks and the exports detect; the CLI prints it as one line and
-exits with status 2.
+loader, the checks and the exports detect, :class:`CliError` the one for a bad
+option or path; the CLI prints either as one line and exits with status 2.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["SystemFileError", "SystemFileWarning"]
+__all__ = ["CliError", "SystemFileError", "SystemFileWarning"]
 
 
 class SystemFileError(Exception):
@@ -41,6 +41,10 @@ class SystemFileError(Exception):
         # one line: a message built from file content must not break the CLI's one-line error
         text = ": ".join(where + [message])
         super().__init__(" ".join(text.split()) if "\n" in text or "\r" in text else text)
+
+
+class CliError(Exception):
+    """A bad option or output path of the command line (one line, exit status 2)."""
 
 
 class SystemFileWarning(UserWarning):

@@ -55,6 +55,22 @@ def test_bad_spec_on_the_command_line_exits_2_before_any_run(tmp_path):
     assert not out.exists() and not (tmp_path / "nofmus").exists()  # nothing built, nothing run
 
 
+@pytest.mark.parametrize("option", ["--out", "--fmu-dir"])
+@pytest.mark.parametrize("where", ["file", "below a file"])
+def test_campaign_folder_that_is_a_file_is_one_line_before_any_build(tmp_path, option, where):
+    """--out or --fmu-dir that is a file (or under one): one line naming the option, exit 2, nothing built."""
+    afile = tmp_path / "afile"
+    afile.write_text("kept\n")
+    bad = afile if where == "file" else afile / "sub"
+    paths = {"--out": tmp_path / "out", "--fmu-dir": tmp_path / "fmus", option: bad}
+    for cmd in (["-m", "ftcfmu.orchestration.cli", "campaign"], ["-m", "ftcfmu.orchestration.campaign"]):
+        r = subprocess.run([sys.executable, *cmd, "--quiet", *(x for k, v in paths.items() for x in (k, str(v)))],
+                           capture_output=True, text=True, timeout=120, cwd=tmp_path)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and f"{option} {bad}" in r.stderr, r.stderr
+        assert "Traceback" not in r.stderr
+    assert afile.read_text() == "kept\n" and not (tmp_path / "fmus").exists()
+
+
 def test_grid_is_the_full_factorial_with_fault_free_runs_per_noise_level():
     s = spec("[factors]\nactuator = [1, [1, 2]]\nmagnitude = {from = 0.2, to = 0.6, num = 3}\n"
              "noise_std = [0.0, 1e-3]\nseed = {seeds = 2}\n[design]\nfault_free = 4\n")
