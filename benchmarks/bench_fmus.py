@@ -278,22 +278,29 @@ class InProcessStep:
         self.step(k * H, H)  # fmi2DoStep's one Python call; fmi2GetReal then reads the buffer in C
 
 
-def python_classes() -> dict[str, type]:
+def _fmu_classes() -> dict[str, type]:
     from ftcfmu.fmus.ftcfmu_pim_controller import PimController
     from ftcfmu.fmus.ftcfmu_uio_bank import UioBank
     from ftcfmu.fmus.ftcfmu_vtol_plant import VtolPlant
 
+    return {"VtolPlant": VtolPlant, "UioBank": UioBank, "PimController": PimController}
+
+
+def _class_of(source: str, name: str) -> type:
+    """The class ``name`` that the script ``source`` defines."""
     ns: dict = {}
-    exec(compile(MINIMAL, "minimal", "exec"), ns)
-    return {"VtolPlant": VtolPlant, "UioBank": UioBank, "PimController": PimController, "Minimal": ns["Minimal"]}
+    exec(compile(source, name.lower(), "exec"), ns)
+    return ns[name]
+
+
+def python_classes() -> dict[str, type]:
+    """The three FMUs' slave classes and Minimal (stock accessors), for the object table."""
+    return {**_fmu_classes(), "Minimal": _class_of(MINIMAL, "Minimal")}
 
 
 def ftc_classes() -> dict[str, type]:
     """The FtcSlave classes (the three FMUs and MinimalFtc), for :class:`InProcessStep`."""
-    ns: dict = {}
-    exec(compile(MINIMAL_FTC, "minimal_ftc", "exec"), ns)
-    classes = {n: c for n, c in python_classes().items() if n != "Minimal"}
-    return {**classes, "MinimalFtc": ns["MinimalFtc"]}
+    return {**_fmu_classes(), "MinimalFtc": _class_of(MINIMAL_FTC, "MinimalFtc")}
 
 
 def main(argv=None) -> int:

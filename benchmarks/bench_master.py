@@ -134,12 +134,12 @@ def _call_cost(m: Master, calls: int = 20000) -> None:
         values = np.zeros(max(len(layout.names), 1))
         for p in build_plans(layout, chk, insts, values):
             c, vr, n, ptr = p.get_args
-            plain = p.instance._slave._functions["fmi2GetReal"]
+            plain = p.instance.functions().get["Real"]  # fmpy's, with argtypes
             ours = min(_timed(lambda _: [p.get_real(*p.get_args) for _ in range(calls)], None) for _ in range(5))
             fmpy = min(_timed(lambda _: [plain(c.value, vr, n.value, ptr) for _ in range(calls)], None)
                        for _ in range(5))
             gil = "GIL kept" if getattr(p.instance, "hosts_python", False) else "GIL released"
-            print(f"fmi2GetReal {p.instance.name:<8} ({p.n_out:2d} outputs): loop {ours / calls * 1e6:6.3f} us, "
+            print(f"fmi2GetReal {p.instance.name:<8} ({n.value:2d} outputs): loop {ours / calls * 1e6:6.3f} us, "
                   f"fmpy's {fmpy / calls * 1e6:6.3f} us  ({gil})")
 
 

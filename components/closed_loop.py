@@ -65,7 +65,7 @@ def simulate_closed_loop(plant: DiscretePlant, diag: Diagnoser, ctrl: Accommodat
     ds, cs = diag.initial_state(), ctrl.initial_state()
     ydot_needed = diag.config.method == "ydot"
     X, Y, U, XH, GAMMA = (rec[name] for name in ("x", "y", "u", "xhat", "gamma"))
-    gamma_hat, alarm, gamma_std = L.gamma_hat, L.alarm, L.gamma_std
+    gamma_hat, alarm, gamma_std = L.gamma, L.alarm, L.gamma_std  # gamma: the reported gamma_hat
     active = ctrl.active(cs)  # the mode changes only on a step that says so (Accommodator.update)
     for k in range(T):
         t = t0 + k * h
@@ -87,7 +87,7 @@ def simulate_closed_loop(plant: DiscretePlant, diag: Diagnoser, ctrl: Accommodat
         for part in (gamma_hat, alarm, gamma_std):
             D[nsteps, part] = D[nsteps - 1, part]
     return ClosedLoopResult(
-        t=t0 + h * np.arange(T), mode=mode, gamma_hat=D[:, L.gamma_hat], fhat=D[:, L.fhat],
+        t=t0 + h * np.arange(T), mode=mode, gamma_hat=D[:, L.gamma], fhat=D[:, L.fhat],
         gamma_std=D[:, L.gamma_std], norms=D[:, L.norm_f],
         alarms=D[:, L.alarm], isolated=D[:, L.isolated], detection_time=diag.detection_time(ds),
         activation_time=ctrl.activation_time(cs), alarm_times=diag.alarm_times(ds),

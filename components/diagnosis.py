@@ -330,8 +330,7 @@ class Diagnoser:
                                               c.noise_bound) if c.robust else None)
         self._make_layout()
         self._make_maps()
-        L = self.layout  # the hot path's index lookups, once
-        self._k, self._have_prev, self._fhat = L.k, L.have_prev, L.fhat
+        self._k = self.layout.k  # the hot path's index lookup, once
 
     def _design_whiteners(self) -> None:
         """Steady-state Kalman predictor of each bank residual's noise (the 'residual' estimator).
@@ -387,9 +386,9 @@ class Diagnoser:
                  # the scan: u_prev2 .. k, what a step reads back as plain floats in one go (_scan_at)
                  ("alarm", p),
                  # the gamma window, updated at every sample: its sums and total weight, the current
-                 # batch's sums and sample count (batch means of the standard error), gamma and its report
-                 ("S_fu", p), ("S_uu", p), ("S_w", p), ("B_fz", p), ("B_uz", p), ("B_k", p),
-                 ("gamma", p), ("gamma_hat", p),
+                 # batch's sums and sample count (batch means of the standard error), and gamma -- the
+                 # reported gamma_hat: updated for alarmed actuators only, it is 0 until their alarm
+                 ("S_fu", p), ("S_uu", p), ("S_w", p), ("B_fz", p), ("B_uz", p), ("B_k", p), ("gamma", p),
                  ("have_prev", None), ("k", None),  # end of the scan
                  # above: consecutive samples above threshold, counted only with a hold time
                  ("r_f", p * s.m), ("norm_f", p), ("above", p), ("t_det", None), ("isolated", None),
@@ -408,14 +407,14 @@ class Diagnoser:
         self.layout = Layout(parts)
         # the gamma estimator's parts (p values each): the window's, updated at every sample, and the
         # batch products'; actuator i's values are every p-th entry from [i] (one read, one store)
-        window, batch = self.layout.span("S_fu", "gamma_hat"), self.layout.span("V_aa", "gamma_std")
+        window, batch = self.layout.span("S_fu", "gamma"), self.layout.span("V_aa", "gamma_std")
         self._window_cols = tuple(slice(window.start + i, window.stop, p) for i in range(p))
         self._batch_cols = tuple(slice(batch.start + i, batch.stop, p) for i in range(p))
         # ... and what a restart at actuator i's alarm sets them to: all 0, gamma_std unknown
         self._window_restart = (0.0,) * len(range(window.start, window.stop, p))
         self._batch_restart = (0.0,) * (len(range(batch.start, batch.stop, p)) - 1) + (GAMMA_STD_UNKNOWN,)
         # the scan (read as floats once per step, again when an alarm latches) and where each of
-        # its parts sits in that list, by part name ("window": S_fu .. gamma_hat)
+        # its parts sits in that list, by part name ("window": S_fu .. gamma)
         L = self.layout
         scan = self._scan = L.span("u_prev2", "k")
         self._scan_at = {name: slice(part.start - scan.start, part.stop - scan.start)
@@ -721,8 +720,8 @@ class Diagnoser:
         while ``J`` is numerically singular (Cholesky pivot below
         :data:`PIVOT_TOL` of its diagonal) and while that std is not below
         :data:`GAMMA_STD_UNKNOWN`.  Plain floats: d is 3 for the VTOL bank, where
-        tiny-array numpy calls cost several times more.  ``gamma_hat`` is
-        ``gamma`` for the ``alarmed`` actuators (the others keep 0).
+        tiny-array numpy calls cost several times more.  Only the ``alarmed``
+        actuators' ``gamma`` change (the others keep 0).
         """
         L, c = self.layout, self.config
         k, r, d = self._wk, self._wr, self._wd
@@ -762,8 +761,6 @@ class Diagnoser:
                 std[i] = sd
         st[L.J], st[L.J2], st[L.bv], st[L.n_obs] = J_all, J2_all, b_all, n_all
         st[L.gamma], st[L.gamma_std] = gamma, std
-        for i in alarmed:  # reported for isolated actuators only
-            st[L.gamma_hat.start + i] = gamma[i]
 
     def _discrete_fault(self, st: np.ndarray, state: np.ndarray, have: float) -> None:
         """Eq. (22) on the ZOH model: the step map's ``fhat`` rows, valid from the second sample.
@@ -772,9 +769,10 @@ class Diagnoser:
         more), counted here; with none yet, ``fhat`` keeps its previous value.
         """
         if have < 2.0:
-            st[self._have_prev] = have + 1.0
+            L = self.layout
+            st[L.have_prev] = have + 1.0
             if not have:  # no previous sample yet: keep the estimate
-                st[self._fhat] = state[self._fhat]
+                st[L.fhat] = state[L.fhat]
 
     def _filtered_fault(self, st, y, u, ydot):
         """Continuous eq. (22): measured ``ydot`` ('ydot') or its derivative-free filtered form."""
@@ -816,16 +814,16 @@ class Diagnoser:
         :data:`MIN_BATCHES` complete batches.
 
         Only ``actuators`` (0-based; the step passes the alarmed ones, whose
-        ``gamma_hat = gamma`` it reports) are updated: an actuator's window
+        ``gamma`` is the reported ``gamma_hat``) are updated: an actuator's window
         restarts at its own alarm (:meth:`_latch_alarms`), so its sums before
         that could never reach a reported value.  ``window``: the values of ``S_fu``
-        ... ``gamma_hat`` before the update (actuator i's every p-th from [i]), as
+        ... ``gamma`` before the update (actuator i's every p-th from [i]), as
         the step has them at hand (its scan).
         """
         forget, u2, gamma_max, batch, lam1, lam2 = self._window_constants
         p = len(self._window_cols)
         for i in actuators:
-            s_fz, s_uz, weight, bf, bu, bk, gamma, _ = window[i::p]  # weight: the window's total
+            s_fz, s_uz, weight, bf, bu, bk, gamma = window[i::p]  # weight: the window's total
             weight = forget * weight + 1.0
             fz, uz = fhat[i] * instrument[i], u_ref[i] * instrument[i]
             s_fz = forget * s_fz + fz
@@ -853,14 +851,14 @@ class Diagnoser:
                 var = max(v0 + 2.0 * (waa + gamma * wac + gamma * gamma * wcc), VAR_FLOOR * v0, 0.0)
                 std = sqrt(var) / s_uz if bn >= MIN_BATCHES and s_uz > weight * u2 else GAMMA_STD_UNKNOWN
                 st[cols] = vaa, vac, vcc, bn, pf, pu, waa, wac, wcc, std
-            st[self._window_cols[i]] = s_fz, s_uz, weight, bf, bu, bk, gamma, gamma  # gamma_hat = gamma: reported
+            st[self._window_cols[i]] = s_fz, s_uz, weight, bf, bu, bk, gamma
 
     def outputs(self, st: np.ndarray) -> DiagnosisOutputs:
         """Outputs of a state after a step (residuals, alarms and ``xhat`` are those of t_k)."""
         L, s = self.layout, self.system
         return DiagnosisOutputs(st[L.residuals].reshape(s.p, s.m).copy(), st[L.norm_f].copy(), st[L.alarm].copy(),
                                 int(st[L.isolated]), float(st[L.t_det]), st[L.t_alarm].copy(), st[L.xhat].copy(), st[L.fhat].copy(),
-                                st[L.gamma_hat].copy(), st[L.gamma_std].copy())
+                                st[L.gamma].copy(), st[L.gamma_std].copy())
 
     def detection_time(self, st: np.ndarray) -> float:
         """Time of the first alarm (nan before)."""

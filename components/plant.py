@@ -195,9 +195,13 @@ class DiscretePlant:
             for f in self.config.faults:
                 g[f.actuator] = f.gamma(t)
             g.setflags(write=False)
-            if not np.any((t >= self._onset) & self._ramping & (t < self._onset + self._ramp)):
+            if not self._ramping_at(t).any():
                 self._gammas[seg] = g
         return g
+
+    def _ramping_at(self, t: float) -> np.ndarray:
+        """Per actuator: its fault ramps at ``t`` (started, not yet at full magnitude), shape (p,)."""
+        return (t >= self._onset) & self._ramping & (t < self._onset + self._ramp)
 
     def piece_maps(self, disturbed: bool, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(Phi, G0u, G0b, G1u)`` of a piece of length ``dt`` in one disturbance regime.
@@ -239,7 +243,7 @@ class DiscretePlant:
         maps = self._segments.get(key)
         if maps is None:
             mid = t + 0.5 * h
-            if np.any((mid >= self._onset) & self._ramping & (mid < self._onset + self._ramp)):
+            if self._ramping_at(mid).any():
                 maps = (None, None, None)
             else:
                 dist = self.config.disturbance
@@ -262,7 +266,7 @@ class DiscretePlant:
             disturbed = dist is not None and mid >= dist.onset
             Phi, G0u, G0b, G1u = self.piece_maps(disturbed, round(b - a, 15))
             started = mid >= self._onset
-            ramping = started & self._ramping & (mid < self._onset + self._ramp)
+            ramping = self._ramping_at(mid)
             # gamma at the start of the piece, right limit (an onset inside the piece counts)
             g0 = np.where(ramping, self._slope_ramp * np.maximum(a - self._onset, 0.0), self._mag * started)
             x = Phi @ x + G0u @ ((1.0 - g0) * u) - G1u @ (self._slope_ramp * ramping * u)

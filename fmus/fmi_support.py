@@ -482,10 +482,22 @@ class FtcSlave(Fmi2Slave):
             setattr(self, a, view)
         self._buf = buf
         by_name = {v.name: vr for vr, v in self.vars.items()}
-        self._buf_index = {by_name[name]: offsets[a] + k for name, a, k in reg["array_backed"]}
+        self._buf_at = {name: offsets[a] + k for name, a, k in reg["array_backed"]}  # by variable name
+        self._buf_index = {by_name[name]: at for name, at in self._buf_at.items()}  # by value reference
         self._writable = {vr for vr in self._buf_index if self.vars[vr].causality != Fmi2Causality.output}
         self._plans: dict[tuple[int, ...], tuple[np.ndarray | None, bool]] = {}
         self._stale = True
+
+    def buffer_segment(self, names: Sequence[str]) -> np.ndarray:
+        """The I/O buffer's view of the variables ``names``, which must be declared back to back in this order.
+
+        A slave writes a group of outputs with one operation into it (e.g. one product).
+        """
+        at = [self._buf_at[name] for name in names]
+        if at != list(range(at[0], at[0] + len(at))):
+            raise RuntimeError(f"{type(self).__name__}: variables {names[0]} .. {names[-1]} are not back to back "
+                               "in the I/O buffer")
+        return self._buf[at[0]:at[0] + len(at)]
 
     def _plan(self, vrs: Sequence[int]) -> tuple[np.ndarray | None, bool]:
         """Buffer indices of ``vrs`` (None if one is not in the buffer) and whether all are writable."""

@@ -164,15 +164,14 @@ class PimController(FtcSlave):
         except ModelError as exc:
             raise self.config_error(f"controller parameters: {exc}") from None
         self._oracle = act.test == "oracle"
-        self._h_tol = 1e-12 * abs(self.h)  # step_size_ok's tolerance
         self.cstate = self.ctrl.initial_state()
         self._write_status()
         self._stale = True
 
     # ------------------------------------------------------------------ stepping
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if not abs(step_size - self.h) <= self._h_tol:  # step_size_ok's test (nan fails), without the call
-            return self.step_size_ok(step_size, self.h, "sampling period")  # logs the error: False
+        if step_size != self.h and not self.step_size_ok(step_size, self.h, "sampling period"):
+            return False  # (the exact step, the usual one, without the call)
         # in place: cstate is this instance's own vector (an FMU state holds a copy of it)
         if self.ctrl.update(self.cstate, current_time, self.gamma_hat, self.alarm,
                             self.gamma_true if self._oracle else None, self.gamma_std):

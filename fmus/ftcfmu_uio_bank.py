@@ -181,24 +181,15 @@ class UioBank(FtcSlave):
         """The same, right after a step: the diagnoser state holds the step's ``y`` (no copy of it)."""
         self.diag.instant(self.dstate, None, out=self._instant_out)
 
-    def _segment(self, names: list[str]) -> np.ndarray:
-        """The I/O buffer's view of the variables ``names``, which must be declared back to back in this order."""
-        by_name = {v.name: vr for vr, v in self.vars.items()}
-        at = [self._buf_index[by_name[name]] for name in names]
-        if at != list(range(at[0], at[0] + len(at))):
-            raise RuntimeError(f"{type(self).__name__}: outputs {names[0]} .. {names[-1]} are not back to back "
-                               "in the I/O buffer")
-        return self._buf[at[0]:at[0] + len(at)]
-
     def _bind_outputs(self) -> None:
         """Where the outputs come from (for the designed diagnoser) and go to in the I/O buffer."""
         s, lay = self.diag.system, self.diag.layout
         inst = [f"r{i + 1}[{k + 1}]" for i in range(s.p) for k in range(s.m)] + [f"x_hat[{j + 1}]" for j in range(s.n)]
-        self._instant_out = self._segment(inst)  # Diagnoser.instant's order: residuals, then xhat
+        self._instant_out = self.buffer_segment(inst)  # Diagnoser.instant's order: residuals, then xhat
         names, index = [], []
         for name, part in (("r_norm", "norm_f"), ("alarm", "alarm"), ("isolated", "isolated"),
                            ("detection_time", "t_det"), ("alarm_time", "t_alarm"), ("f_hat", "fhat"),
-                           ("gamma_hat", "gamma_hat"), ("gamma_std", "gamma_std")):
+                           ("gamma_hat", "gamma"), ("gamma_std", "gamma_std")):
             at = getattr(lay, part)
             if isinstance(at, int):
                 names.append(name)
@@ -206,8 +197,8 @@ class UioBank(FtcSlave):
             else:
                 names += [f"{name}[{i + 1}]" for i in range(at.stop - at.start)]
                 index += range(at.start, at.stop)
-        self._step_out, self._step_index = self._segment(names), np.array(index, dtype=np.intp)
-        self._times_out = self._segment(["detection_time"] + [f"alarm_time[{i + 1}]" for i in range(s.p)])
+        self._step_out, self._step_index = self.buffer_segment(names), np.array(index, dtype=np.intp)
+        self._times_out = self.buffer_segment(["detection_time"] + [f"alarm_time[{i + 1}]" for i in range(s.p)])
         self._not_yet = np.zeros(self._times_out.size, dtype=bool)  # scratch: which times are nan
         self._minus_one = np.full(self._times_out.size, -1.0)  # an array operand: half fmax's cost of a scalar
         # every latched time is >= the start time: from -1 on, max(t, -1) = t, one call maps nan to -1

@@ -41,6 +41,7 @@ from .campaign_metrics import columns, format_csv_row, parse_row, scenario_row, 
 from .case_study import design_threshold
 from .campaign_spec import CampaignSpec, CampaignSpecError, ScenarioSpec, expand, spec_toml
 from .scenario import CALIBRATION_SEED_OFFSET, FMU_NAMES, N_U, NOISY_DEFAULTS, Scenario, scenario_system
+from .system import Experiment
 
 __all__ = ["BranchJob", "Job", "branch_groups", "fmu_payload", "prepare", "run_branch_job", "run_campaign", "run_job"]
 
@@ -245,7 +246,7 @@ def branch_groups(jobs: Sequence[Job]) -> list[Job | BranchJob]:
             alone.append(j)
             continue
         common = replace(j, key="", fault_actuators=(), ref=None,  # the reference follows from the rest
-                         scenario=replace(j.scenario, actuators=(1,), magnitude=(0.0,), onset=0.0, ramp=0.0))
+                         scenario=j.scenario.without_faults())
         groups.setdefault(repr(common), []).append(j)
     out: list[Job | BranchJob] = list(alone)
     for members in groups.values():
@@ -255,7 +256,7 @@ def branch_groups(jobs: Sequence[Job]) -> list[Job | BranchJob]:
             onsets = [j.scenario.first_onset for j in chunk if j.fault_actuators]
             first = min(onsets, default=sc.stop)  # fault-free only: they share all but the last step
             k = min(math.floor((first - sc.start) / sc.step - 1e-9),  # t_k < every onset
-                    round((sc.stop - sc.start) / sc.step) - 1)
+                    Experiment(stop=sc.stop, step=sc.step, start=sc.start).n_steps - 1)
             if len(chunk) == 1 or k < 1:
                 out.extend(chunk)
             else:
@@ -340,8 +341,7 @@ def _ref_key(sc: Scenario, extras) -> tuple[str, Scenario]:
     Without a fault the onset and ramp act nowhere: they are the defaults, so that the
     scenarios that differ only in their faults share one reference run.
     """
-    ref = replace(sc, actuators=(1,), magnitude=(0.0,), onset=Scenario.onset, ramp=0.0, activation="never",
-                  threshold=None, threshold_mode=None)
+    ref = replace(sc.without_faults(), activation="never", threshold=None, threshold_mode=None)
     text = json.dumps([repr(ref), [list(e) for e in extras]], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16], ref
 

@@ -187,13 +187,15 @@ def _fig8(plt, r: dict, sc, threshold) -> Any:
 _DRAW = dict(zip(FIGURES, (_fig3, _fig4, _fig5, _fig6, _fig7, _fig8)))
 
 
-def make_figures(results: dict, sc, threshold: float, out: Path, names: Sequence[str] = FIGURES) -> list[Path]:
+def make_figures(results: dict, sc, threshold: float, out: Path, names: Sequence[str] = FIGURES,
+                 canvas: _Figures | None = None) -> list[Path]:
     """Write ``fig3_nominal.png`` ... ``fig8_accommodation.png`` (or only ``names``) into ``out``.
 
     ``sc`` is a :class:`~ftcfmu.orchestration.scenario.Scenario` or its :class:`FigureSettings`;
-    ``results`` needs the variants of :data:`NEEDS` of each figure drawn.
+    ``results`` needs the variants of :data:`NEEDS` of each figure drawn; ``canvas``: the
+    figure factory to draw on (default: a new one, which imports matplotlib).
     """
-    plt = _Figures()
+    plt = canvas or _Figures()
     return [_save(_DRAW[name](plt, results, sc, threshold), Path(out), name) for name in names]
 
 
@@ -274,7 +276,12 @@ class FigureProcess:
 
 
 def _serve(inp: BinaryIO, out: BinaryIO) -> None:
-    """The child's side of :class:`FigureProcess`: draw each figure once its variants arrived."""
+    """The child's side of :class:`FigureProcess`: draw each figure once its variants arrived.
+
+    matplotlib is imported first, while the parent designs the threshold and runs the
+    first variant (the child would otherwise wait for them before it starts importing).
+    """
+    canvas = _Figures()
     try:
         settings, threshold, folder = pickle.load(inp)
     except EOFError:
@@ -294,15 +301,15 @@ def _serve(inp: BinaryIO, out: BinaryIO) -> None:
         todo = [n for n in todo if n not in ready]
         if error is None and ready:
             try:
-                paths += make_figures(results, settings, threshold, Path(folder), ready)
+                paths += make_figures(results, settings, threshold, Path(folder), ready, canvas)
             except Exception as e:  # reported at finish(), as an in-process failure would be
                 error = e
     reply = ("error", error) if error is not None else ("ok", [str(p) for p in paths])
     try:
-        pickle.dumps(reply)
-    except Exception:
-        reply = ("error", ChildProcessError(f"figures: {type(error).__name__}: {error}"))
-    pickle.dump(reply, out)
+        data = pickle.dumps(reply)
+    except Exception:  # an error that cannot be pickled: its text
+        data = pickle.dumps(("error", ChildProcessError(f"figures: {type(error).__name__}: {error}")))
+    out.write(data)
     out.flush()
 
 

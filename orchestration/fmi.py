@@ -149,10 +149,9 @@ class FmiCallError(Exception):
 
 
 #: The ctypes type of each argument of the hot-path calls, in :class:`Functions`' argument
-#: lists (the caller converts once per run; ``t`` is one ``c_double`` whose value changes)
-HOT_ARGS = {"set_real": (ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
-                         ctypes.POINTER(ctypes.c_double)),
-            "get_real": (ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
+#: lists (the caller converts once per run; ``t`` is one ``c_double`` whose value changes);
+#: ``fmi2SetReal`` takes the same as ``fmi2GetReal``
+HOT_ARGS = {"get_real": (ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
                          ctypes.POINTER(ctypes.c_double)),
             "do_step": (ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)}
 
@@ -331,22 +330,19 @@ class Instance:
         self.call("fmi2Reset", self._slave.reset)
 
     # -- FMU state (branching, :meth:`~ftcfmu.orchestration.master.Master.run_branches`) ---------
-    _STATE_CALLS = ("fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate")
+    #: the FMI calls' names (messages); fmpy's FMU2Slave and FMU3Slave both have getFMUState & co.
+    _GET_STATE, _SET_STATE, _FREE_STATE = "fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate"
 
     def get_state(self) -> Any:
         """A copy of the FMU's whole state (``fmi2GetFMUstate``); free it with :meth:`free_state`."""
-        return self.call(self._STATE_CALLS[0], self._state_fn(0))
+        return self.call(self._GET_STATE, self._slave.getFMUState)
 
     def set_state(self, state: Any) -> None:
         """Back to a state of :meth:`get_state` (``fmi2SetFMUstate``)."""
-        self.call(self._STATE_CALLS[1], self._state_fn(1), state)
+        self.call(self._SET_STATE, self._slave.setFMUState, state)
 
     def free_state(self, state: Any) -> None:
-        self.call(self._STATE_CALLS[2], self._state_fn(2), state)
-
-    def _state_fn(self, i: int) -> Callable[..., Any]:
-        op = self._STATE_CALLS[i][len("fmi2"):]  # fmpy's method: getFMUstate (2.0), getFMUState (3.0)
-        return getattr(self._slave, op[0].lower() + op[1:])
+        self.call(self._FREE_STATE, self._slave.freeFMUState, state)
 
     def functions(self, hook: CallHook | None = None) -> Functions:
         """The hot-path functions (module docstring: Hot path), each passed through ``hook`` if given."""
@@ -354,7 +350,7 @@ class Instance:
         names = ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep")
         typed = [f"fmi2{op}{ct}" for ct in ("Integer", "Boolean", "String") for op in ("Get", "Set")]
         hot = [_hot(hook, n, _prototype(f[n], self.hosts_python), f[n]) for n in names]
-        raw = {n: f[n] for n in names + tuple(typed)}  # get["Real"], set["Real"]: the plain ones
+        raw = {n: f[n] for n in names[:2] + tuple(typed)}  # get["Real"], set["Real"]: the plain ones
         if hook is not None:
             raw = {n: hook(n, fn) for n, fn in raw.items()}
         return Functions(self._slave.component, *hot,
@@ -398,7 +394,7 @@ class Instance3(Instance):
     """
 
     _FREE_CALL = "fmi3FreeInstance"
-    _STATE_CALLS = ("fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState")
+    _GET_STATE, _SET_STATE, _FREE_STATE = "fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState"
 
     @staticmethod
     def _fmi3(vtype: str) -> str:
@@ -441,9 +437,6 @@ class Instance3(Instance):
 
     def setup_experiment(self, start: float, stop: float) -> None:
         self._start, self._stop = start, stop  # FMI 3.0 passes them to fmi3EnterInitializationMode
-
-    def set_start(self, vtype: str, name: str, vr: int, value: Any) -> None:
-        self.set(vtype, [vr], [value], f" ({name})")
 
     def enter_initialization_mode(self) -> None:
         self.call("fmi3EnterInitializationMode",

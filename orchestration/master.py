@@ -259,7 +259,8 @@ class Master:
         RunInterrupted
             SIGINT or SIGTERM during the run (after the current row).
         """
-        return self._run(out_csv, keep_rows, flush_every, timed, hook, progress, session)[0]
+        return self._run(out_csv=out_csv, keep_rows=keep_rows, flush_every=flush_every, timed=timed, hook=hook,
+                         progress=progress, session=session)[0]
 
     def run_branches(self, k_branch: int, branches: Sequence[System], *,
                      session: Session | None = None) -> list["np.ndarray | SimulationError | None"]:
@@ -295,7 +296,8 @@ class Master:
             if not c.md.coSimulation.canGetAndSetFMUstate:
                 raise BranchError(f"component {c.name}: its FMU cannot get and set its state")
         diffs = [self._branch_starts(b) for b in branches]
-        return self._run(None, True, 100, False, None, None, session, (k_branch, diffs))
+        return self._run(out_csv=None, keep_rows=True, flush_every=100, timed=False, hook=None, progress=None,
+                         session=session, branch=(k_branch, diffs))
 
     def _branch_starts(self, branch: System) -> list[tuple[int, Any, Any]]:
         """``(component index, variable, value)`` of each start value in which ``branch`` differs."""
@@ -322,7 +324,7 @@ class Master:
                 out.append((i, v, value))
         return out
 
-    def _run(self, out_csv, keep_rows, flush_every, timed, hook, progress, session, branch=None) -> list:
+    def _run(self, *, out_csv, keep_rows, flush_every, timed, hook, progress, session, branch=None) -> list:
         """:meth:`run` (``branch`` None: a one-item list) or :meth:`run_branches` (``(k, starts per branch)``)."""
         chk, exp = self.checked, self.system.experiment
         t0, h, n = exp.start, exp.step, exp.n_steps
@@ -428,7 +430,7 @@ class Master:
                         texts[:] = saved_texts
                         memory.rewind(rows)
                     for i, v, value in starts:
-                        instances[i].set(v.type, [v.valueReference], [value], f" ({v.name})")
+                        instances[i].set_start(v.type, v.name, v.valueReference, value)
                     loop((k_b, None))
                     out.append(memory.result().copy())
                 except (LoopStop, FmiCallError) as e:

@@ -8,7 +8,7 @@ three FMUs (:func:`default_system`, fig. 1).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -205,6 +205,10 @@ class Scenario:
         rng = np.random.default_rng((int(self.seed), PLANT_DRAW_TAG))
         s = draw_plant(paper.vtol_system(), self.model_mismatch, self.model_mismatch, rng)
         return s.A, s.B
+
+    def without_faults(self) -> "Scenario":
+        """This scenario with no actuator fault (magnitude 0 on actuator 1, the default onset and ramp)."""
+        return replace(self, actuators=(1,), magnitude=(0.0,), onset=Scenario.onset, ramp=0.0)
 
     @property
     def uses_seed(self) -> bool:

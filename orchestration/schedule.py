@@ -158,7 +158,6 @@ class Plan:
     get_real: Callable[..., int]
     do_step: Callable[..., int]
     get_args: tuple
-    n_out: int
     set_args: tuple
     n_in: int
     in_view: np.ndarray
@@ -374,7 +373,7 @@ def build_plans(layout: Layout, checked: CheckedSystem, instances: Sequence[Inst
     ``texts`` (as long as ``values``) holds the String entries; needed only if there are some."""
     assert values.shape == (max(len(layout.names), 1),) and values.flags.c_contiguous
     base = values.ctypes.data
-    comp_t, _, count_t, dptr = HOT_ARGS["get_real"]  # fmi2SetReal's are the same
+    comp_t, _, count_t, dptr = HOT_ARGS["get_real"]  # fmi2SetReal's too
     plans = []
     for inst, c, rd_all, ins_all in zip(instances, checked.components, layout.reads, layout.inputs):
         outs = _blocks(layout, c.name, rd_all, c)
@@ -395,7 +394,6 @@ def build_plans(layout: Layout, checked: CheckedSystem, instances: Sequence[Inst
             instance=inst, component=handle,
             set_real=fns.set_real, get_real=fns.get_real, do_step=fns.do_step,
             get_args=(handle, _vr_array(vrs(rd)), count_t(len(rd)), ctypes.cast(base + 8 * o0, dptr)),
-            n_out=len(rd),
             set_args=(handle, _vr_array(vrs(nm for nm, _ in ins)), count_t(len(ins)), ctypes.cast(base + 8 * i0, dptr)),
             n_in=len(ins), in_view=values[i0:i0 + len(ins)],
             src_idx=np.array([src for _, src in ins], dtype=np.intp),

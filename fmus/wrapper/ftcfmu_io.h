@@ -65,7 +65,6 @@ out:
     return rc;
 }
 
-/* Every output stale: after any call into the slave other than the hot path. */
 /* Forget the I/O buffer (the keep-alive reference is dropped with the instance's other objects). */
 static void detach_io(Comp *c)
 {
@@ -78,6 +77,8 @@ static void detach_io(Comp *c)
     c->io_n = c->io_size = 0;
 }
 
+/* Every output stale: after any call into the slave other than the hot path, and after a failed
+ * step (also when the slave's _ftcfmu_step could not mark it itself, e.g. a KeyboardInterrupt). */
 static void mark_stale(Comp *c)
 {
     if (c->io_flags) *c->io_flags = STALE_ALL;

@@ -5,6 +5,8 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
+
 TINY = """\
 [base]
 stop = 2.5
@@ -34,3 +36,8 @@ def invariant(out: Path) -> tuple:
     for k in ("wall_s", "scenarios_per_s"):
         summary.pop(k)
     return table, json.dumps(summary, sort_keys=True), (out / "spec.toml").read_text()
+
+
+def same_rows(a: np.ndarray, b: np.ndarray) -> bool:
+    """Two runs' structured rows are equal bit for bit, column by column (same columns)."""
+    return a.dtype == b.dtype and all(np.array_equal(a[n], b[n]) for n in a.dtype.names)

@@ -15,6 +15,8 @@ from ftcfmu.orchestration.master import BranchError, Master, SimulationError
 from ftcfmu.orchestration.scenario import Scenario, scenario_system
 from ftcfmu.orchestration.session import Session
 
+from tests.campaign.campaign_helpers import same_rows
+
 STOP, H = 0.6, 1e-3
 FAULTS = [dict(actuators=(2,), magnitude=(0.7,), onset=(0.3,)),
           dict(actuators=(1,), magnitude=(0.4,), onset=(0.35,), ramp=(0.1,)),
@@ -25,10 +27,6 @@ FAULTS = [dict(actuators=(2,), magnitude=(0.7,), onset=(0.3,)),
 def _systems(fmu_dir, **kw):
     return [scenario_system(Scenario(stop=STOP, disturbance_onset=0.1, **f, **kw), "accommodated", fmu_dir)
             for f in FAULTS]
-
-
-def _same(a, b) -> bool:
-    return a.dtype == b.dtype and all(np.array_equal(a[n], b[n]) for n in a.dtype.names)
 
 
 K_BRANCH = math.floor(0.3 / H - 1e-9)  # the last step before the earliest onset (t = 0.299 s)
@@ -44,9 +42,9 @@ def test_each_branch_is_its_own_run(fmu_dir, kw):
         branched = Master(systems[0]).run_branches(K_BRANCH, systems, session=session)
         again = Master(systems[1]).run_branches(K_BRANCH, systems[::-1], session=session)  # reused instances
     for a, b, c in zip(alone, branched, again[::-1]):
-        assert _same(a, b) and _same(a, c)
+        assert same_rows(a, b) and same_rows(a, c)
     assert np.max(alone[0]["plant.gamma[2]"]) == 0.7  # the faults did act (after the branch point)
-    assert not _same(alone[0], alone[3])
+    assert not same_rows(alone[0], alone[3])
 
 
 def test_a_failing_branch_is_its_error_and_the_next_one_runs(fmu_dir):
@@ -54,7 +52,7 @@ def test_a_failing_branch_is_its_error_and_the_next_one_runs(fmu_dir):
     bad = systems[1].with_parameters({"plant": {"fault_gamma[1]": 1.5}})  # gamma >= 1: refused when set
     out = Master(systems[0]).run_branches(K_BRANCH, [systems[0], bad, systems[2]])
     assert isinstance(out[1], SimulationError) and "fault_gamma[1]" in str(out[1])
-    assert _same(out[0], Master(systems[0]).run()) and _same(out[2], Master(systems[2]).run())
+    assert same_rows(out[0], Master(systems[0]).run()) and same_rows(out[2], Master(systems[2]).run())
 
 
 @pytest.mark.parametrize("change, needle", [

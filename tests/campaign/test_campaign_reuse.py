@@ -14,16 +14,14 @@ from ftcfmu.orchestration.master import Master, NonFiniteError, SimulationError
 from ftcfmu.orchestration.scenario import Scenario, scenario_system
 from ftcfmu.orchestration.session import Session
 
+from tests.campaign.campaign_helpers import same_rows
+
 STOP = 0.6
 
 
 def _system(fmu_dir, **kw):
     sc = Scenario(stop=STOP, **{"onset": (0.3,), "disturbance_onset": 0.1, **kw})
     return scenario_system(sc, "accommodated", fmu_dir)
-
-
-def _same(a: np.ndarray, b: np.ndarray) -> bool:
-    return a.dtype == b.dtype and all(np.array_equal(a[n], b[n]) for n in a.dtype.names)
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +39,7 @@ def test_reused_instances_give_fresh_rows(systems):
     with Session() as session:
         for key in ["paper", "actuator 1, 0.4", "noise seed 3", "paper", "both, ramp", "noise seed 3"]:
             rows = Master(systems[key]).run(session=session)
-            assert _same(rows, fresh[key]), key
+            assert same_rows(rows, fresh[key]), key
         assert session.instantiations == 3  # one per FMU: every later run reused them
         assert session.reuses == 3 * 5
 
@@ -55,10 +53,10 @@ def test_reuse_after_failed_runs(systems, fmu_dir):
         with pytest.raises(SimulationError) as init_err:
             Master(bad_init).run(session=session)
         assert "fault_gamma[2]" in str(init_err.value)
-        assert _same(Master(systems["paper"]).run(session=session), ref)
+        assert same_rows(Master(systems["paper"]).run(session=session), ref)
         with pytest.raises(NonFiniteError):
             Master(unstable).run(session=session)
-        assert _same(Master(systems["paper"]).run(session=session), ref)
+        assert same_rows(Master(systems["paper"]).run(session=session), ref)
         # the failed runs' log messages are not carried into the next run's error
         with pytest.raises(SimulationError) as again:
             Master(bad_init).run(session=session)
@@ -86,7 +84,7 @@ def test_noise_free_references_of_any_seed_are_one_run(fmu_dir):
     from ftcfmu.orchestration.campaign_spec import parse_spec
 
     ref = {seed: Master(_system(fmu_dir, seed=seed, magnitude=(0.0,), activation="never")).run() for seed in (0, 7)}
-    assert _same(ref[0], ref[7])
+    assert same_rows(ref[0], ref[7])
     noisy = {seed: Master(_system(fmu_dir, seed=seed, noise_std=1e-3, threshold=0.05)).run() for seed in (0, 7)}
     assert not np.array_equal(noisy[0]["plant.y[1]"], noisy[7]["plant.y[1]"])
 

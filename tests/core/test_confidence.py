@@ -24,7 +24,7 @@ def test_batch_means_standard_error_by_hand():
     e = 0.01 * rng.standard_normal(2 * nb)
     for k in range(2 * nb):
         f = np.array([-0.5 + e[k], -0.3])  # actuator 2: no noise at all
-        diag._estimate_gamma(st, f.tolist(), [1.0, 1.0], [1.0, 1.0], [0, 1], st[L.span("S_fu", "gamma_hat")].tolist())
+        diag._estimate_gamma(st, f.tolist(), [1.0, 1.0], [1.0, 1.0], [0, 1], st[L.span("S_fu", "gamma")].tolist())
         if k == 2 * MIN_BATCHES - 2:  # one batch short of MIN_BATCHES: still unknown
             assert st[L.gamma_std][0] == GAMMA_STD_UNKNOWN
     g = 0.5 - e.mean()  # -sum f / sum u
